@@ -11,6 +11,110 @@ pub enum CouplerError {
     /// The DEM backend failed.
     #[error("DEM side: {0}")]
     Dem(#[from] dem::DemError),
+    /// Input to the coupler (particles, grid, exchange arrays) is malformed.
+    #[error("invalid {what}: {detail}")]
+    InvalidInput {
+        /// What was wrong (a name the user recognises).
+        what: String,
+        /// Why, and how to fix it.
+        detail: String,
+    },
+    /// The coupling protocol between the two sides broke down (a side stopped or sent the
+    /// wrong message).
+    #[error("coupling protocol, {side} side, step {step}: {detail}")]
+    Protocol {
+        /// Which side failed ("fluid" or "dem").
+        side: String,
+        /// The coupling step at which it happened.
+        step: u64,
+        /// What happened.
+        detail: String,
+    },
+    /// A schema message could not be encoded as JSON.
+    #[error("cannot encode {message}: {detail}")]
+    Encode {
+        /// Schema name of the message (e.g. `cosim.ParticleKinematics`).
+        message: String,
+        /// The encoder's error.
+        detail: String,
+    },
+    /// A schema message could not be decoded: names the message type and the field.
+    #[error("cannot decode {message}: field '{field}': {detail}")]
+    Decode {
+        /// Schema name of the message (e.g. `cosim.ParticleKinematics`).
+        message: String,
+        /// Path of the field that failed (e.g. `centre.fraction`).
+        field: String,
+        /// What was wrong with it.
+        detail: String,
+    },
+    /// A peer speaks a schema version this build cannot talk to.
+    #[error(
+        "{side} side speaks schema version '{theirs}', this build speaks {ours}; \
+         use a backend built for schema {ours} (same major version, and same minor while 0.x)"
+    )]
+    SchemaVersion {
+        /// The peer.
+        side: crate::schema::Side,
+        /// The version it announced.
+        theirs: String,
+        /// Our [`crate::schema::SCHEMA_VERSION`].
+        ours: String,
+    },
+    /// Writing the MCAP log failed (disk full, permissions, …).
+    #[error("recording to {path}: {detail}")]
+    Record {
+        /// The log file.
+        path: String,
+        /// What failed.
+        detail: String,
+    },
+    /// Reading an MCAP log failed.
+    #[error("reading log {path} at byte {offset}: {detail}")]
+    LogRead {
+        /// The log file.
+        path: String,
+        /// Byte offset where reading failed.
+        offset: u64,
+        /// What failed.
+        detail: String,
+    },
+    /// A scene failed to parse or validate; every problem found is listed.
+    #[error("{scene} is not a valid scene ({} problem{}):\n{}", problems.len(),
+        if problems.len() == 1 { "" } else { "s" },
+        problems.iter().map(|p| format!("  - {p}")).collect::<Vec<_>>().join("\n"))]
+    SceneInvalid {
+        /// The scene (file path or embedded name).
+        scene: String,
+        /// Every problem found, each naming its field.
+        problems: Vec<crate::scene::SceneProblem>,
+    },
+    /// A scene file could not be read.
+    #[error("cannot read scene file {}: {source}", path.display())]
+    SceneRead {
+        /// The path given.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A scene name is neither a file nor an embedded scene.
+    #[error("no scene '{name}': it is not a file and not an embedded scene; embedded: {known}")]
+    SceneNotFound {
+        /// The name given.
+        name: String,
+        /// Comma-separated embedded scene names.
+        known: String,
+    },
+    /// A file or folder operation of a run failed (output folder, bed file, summary).
+    #[error("{action} {}: {source}", path.display())]
+    Io {
+        /// What was being done, e.g. "creating output folder".
+        action: String,
+        /// The path.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
     /// A verification case name is not known.
     #[error("unknown verification case '{name}'; known cases: {known}")]
     UnknownCase {

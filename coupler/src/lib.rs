@@ -1,7 +1,19 @@
 //! Two-way fluid–DEM coupling: message schema, exchange (eqs 4–8), transports, MCAP recording,
 //! replay, and the library behind the `cosim` program.
 
+pub mod backend;
+pub mod driver;
+pub mod cli;
 pub mod error;
+pub mod exchange;
+pub mod occupancy;
+pub mod inspect;
+pub mod record;
+pub mod progress;
+pub mod scene;
+pub mod substep;
+pub mod transport;
+pub mod schema;
 pub mod verify;
 
 pub use error::CouplerError;

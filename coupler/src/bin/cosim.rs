@@ -1,5 +1,5 @@
-//! The `cosim` program: run, check and inspect fluid–DEM co-simulations.
+//! The `cosim` program: run, check and verify fluid–DEM co-simulations (see `cosim --help`).
 
-fn main() {
-    println!("cosim {}", env!("CARGO_PKG_VERSION"));
+fn main() -> std::process::ExitCode {
+    coupler::cli::main()
 }

@@ -8,6 +8,15 @@ use serde::Serialize;
 
 use crate::CouplerError;
 
+pub mod channel;
+pub mod projection;
+pub mod sgs;
+pub mod stokes_layer;
+pub mod taylor_green;
+pub mod restitution;
+pub mod rolling;
+pub mod neutral_sphere;
+
 /// One measured metric of a verification case against its reference.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Check {
@@ -50,7 +59,48 @@ pub struct Case {
 
 /// All registered cases, in the order `cosim verify` runs them.
 pub fn cases() -> Vec<Case> {
-    vec![]
+    vec![
+        Case {
+            name: "taylor-green",
+            description: "3-D periodic Taylor-Green vortex: observed order of the velocity L2 error >= 1.9",
+            run: taylor_green::run,
+        },
+        Case {
+            name: "stokes-layer",
+            description: "Stokes' second problem: amplitude/phase of u(y) within 1 %, wall shear leads by 45 deg",
+            run: stokes_layer::run,
+        },
+        Case {
+            name: "channel",
+            description: "Laminar Poiseuille flow within 0.5 %; free-slip channel stays uniform",
+            run: channel::run,
+        },
+        Case {
+            name: "projection",
+            description: "Divergence after projection at round-off (density ratios 1, 1.3, 3); Dodd-Ferrante and PCG vs a tight reference",
+            run: projection::run,
+        },
+        Case {
+            name: "sgs",
+            description: "Smagorinsky eddy viscosity vs a hand-computed strain; under-resolved TGV Re 1600 stays bounded and decays",
+            run: sgs::run,
+        },
+        Case {
+            name: "restitution",
+            description: "DEM normal impacts (sphere-sphere, sphere-wall, e = 0.3/0.6/0.9): restitution within 0.5 %, contact time within 1 % of the spring-dashpot formula",
+            run: restitution::run,
+        },
+        Case {
+            name: "rolling",
+            description: "DEM sphere launched sliding on a frictional floor ends rolling at 5/7 v0 (within 0.5 %) at t = 2 v0/(7 mu g) (within 1 %)",
+            run: rolling::run,
+        },
+        Case {
+            name: "neutral-sphere",
+            description: "neutrally buoyant sphere at rest in a quiescent closed box stays at rest: speed < 1e-6 m/s after 1 s",
+            run: neutral_sphere::run,
+        },
+    ]
 }
 
 /// Looks up a case by name.

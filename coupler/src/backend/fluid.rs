@@ -1,0 +1,337 @@
+//! Adapter of the `fluid` crate to [`FluidBackend`]: runs the LES step, evaluates eqs. 5–6 on
+//! its acceleration field, and applies eqs. 4, 7, 8 to its state through [`Exchange`].
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use fluid::{BoundaryKind, FaceField, FluidSolver, FluidState, ForceField};
+
+use super::{ExchangeReport, FluidBackend, GridDescription, ParticleProperties, check_len};
+use crate::CouplerError;
+use crate::exchange::{Exchange, FieldLayout, Handover, ParticleView, hydro_loads, mixture_momentum};
+use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
+use crate::schema::{self, FluidDiagnostics, HydroLoads, ParticleKinematics, StepControl};
+
+/// The fluid crate's padded layout: one ghost layer per side, x fastest; the same index
+/// formula for every location (see `fluid::grid`).
+#[derive(Debug, Clone, Copy)]
+pub struct PaddedLayout {
+    n: [usize; 3],
+}
+
+impl PaddedLayout {
+    /// The layout of `grid`.
+    pub fn new(grid: &fluid::Grid) -> Self {
+        Self { n: grid.n }
+    }
+}
+
+impl FieldLayout for PaddedLayout {
+    fn len(&self) -> usize {
+        (self.n[0] + 2) * (self.n[1] + 2) * (self.n[2] + 2)
+    }
+    #[inline]
+    fn index(&self, _loc: Location, idx: [usize; 3]) -> usize {
+        (idx[0] + 1) + (self.n[0] + 2) * ((idx[1] + 1) + (self.n[1] + 2) * (idx[2] + 1))
+    }
+}
+
+/// The `fluid` crate as the fluid side of a coupled run.
+pub struct FluidAdapter {
+    solver: FluidSolver,
+    state: FluidState,
+    force: ForceField,
+    accel_wo_force: FaceField,
+    spec: GridSpec,
+    layout: PaddedLayout,
+    exchange: Exchange,
+    density_kg_m3: Vec<f64>,
+    occ: Occupancy,
+    kin: ParticleKinematics,
+    force_buf: Vec<f64>,
+    torque_buf: Vec<f64>,
+    last_dt_s: f64,
+}
+
+impl FluidAdapter {
+    /// Wraps a solver and its initial state; `mode` picks how eq. 7–8 reach the fluid.
+    pub fn new(solver: FluidSolver, state: FluidState, mode: Handover) -> Result<Self, CouplerError> {
+        let grid = *solver.grid();
+        let b = solver.boundaries();
+        let spec = GridSpec {
+            n: grid.n,
+            spacing_m: grid.dx_m,
+            origin_m: grid.origin_m,
+            periodic: std::array::from_fn(|a| b.low[a] == BoundaryKind::Periodic),
+        };
+        spec.validate()?;
+        let layout = PaddedLayout::new(&grid);
+        if state.density_kg_m3.len() != layout.len() {
+            return Err(CouplerError::InvalidInput {
+                what: "fluid state".into(),
+                detail: format!("has {} cells, the grid {}", state.density_kg_m3.len(), layout.len()),
+            });
+        }
+        let rho_f = solver.params().density_kg_m3;
+        Ok(Self {
+            force: FaceField::zeros(&grid),
+            accel_wo_force: FaceField::zeros(&grid),
+            exchange: Exchange::new(spec.clone(), rho_f, mode, layout.len()),
+            spec,
+            layout,
+            solver,
+            state,
+            density_kg_m3: Vec::new(),
+            occ: Occupancy::default(),
+            kin: empty_kinematics(),
+            force_buf: Vec::new(),
+            torque_buf: Vec::new(),
+            last_dt_s: 0.0,
+        })
+    }
+
+    /// The fluid state (read-only; for diagnostics and verification).
+    pub fn state(&self) -> &FluidState {
+        &self.state
+    }
+    /// The solver.
+    pub fn solver(&self) -> &FluidSolver {
+        &self.solver
+    }
+    /// The grid as the occupancy module sees it.
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+    /// The array layout of the fluid fields.
+    pub fn layout(&self) -> &PaddedLayout {
+        &self.layout
+    }
+    /// The body force F handed to the next step (zero in overwrite mode), N/m³.
+    pub fn force(&self) -> &ForceField {
+        &self.force
+    }
+    /// Mixture momentum Σ ρ̄_face u Δ³ of the current state, kg·m/s.
+    pub fn momentum_kg_m_s(&self) -> [f64; 3] {
+        let v = &self.state.velocity_m_s.c;
+        mixture_momentum(&self.spec, &self.layout, &self.state.density_kg_m3, [&v[0], &v[1], &v[2]])
+    }
+
+    fn take_state(&mut self, kin: &ParticleKinematics, occ: &schema::Occupancy) -> Result<(), CouplerError> {
+        let n = self.density_kg_m3.len();
+        let step = kin.step;
+        check_len("dem", step, "kinematics.ids", kin.ids.len(), n)?;
+        check_len("dem", step, "kinematics.positions_m", kin.positions_m.len(), 3 * n)?;
+        check_len("dem", step, "kinematics.velocities_m_s", kin.velocities_m_s.len(), 3 * n)?;
+        check_len("dem", step, "kinematics.angular_velocities_rad_s", kin.angular_velocities_rad_s.len(), 3 * n)?;
+        self.kin.clone_from(kin);
+        from_message(&self.spec, occ, n, &mut self.occ)
+    }
+
+    fn report(&self, step: u64, r: crate::exchange::HandoverReport, t0: Instant) -> ExchangeReport {
+        ExchangeReport {
+            step,
+            handover_kg_m_s: r.momentum_kg_m_s,
+            state_change_kg_m_s: r.state_change_kg_m_s,
+            source_defect_kg_m_s: r.source_defect,
+            stable_dt_s: self.solver.stable_dt(&self.state),
+            wall_s: t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+fn empty_kinematics() -> ParticleKinematics {
+    ParticleKinematics {
+        step: 0,
+        ids: Vec::new().into(),
+        positions_m: Vec::new().into(),
+        velocities_m_s: Vec::new().into(),
+        angular_velocities_rad_s: Vec::new().into(),
+        orientations: Vec::new().into(),
+    }
+}
+
+/// Copies a schema occupancy into the internal form, checking dims, lengths and ranges.
+pub fn from_message(g: &GridSpec, m: &schema::Occupancy, n_particles: usize, out: &mut Occupancy) -> Result<(), CouplerError> {
+    let parts: [(&SparseFractionsMsg, Location, &str); 4] = [
+        (&m.centre, Location::Centre, "centre"),
+        (&m.face_x, Location::Face(0), "face_x"),
+        (&m.face_y, Location::Face(1), "face_y"),
+        (&m.face_z, Location::Face(2), "face_z"),
+    ];
+    for (s, loc, name) in parts {
+        let dims = g.dims(loc).map(|d| d as u32);
+        let bad = |detail: String| CouplerError::Protocol { side: "dem".into(), step: m.step, detail: format!("occupancy.{name}: {detail}") };
+        if s.dims != dims {
+            return Err(bad(format!("dims {:?}, the fluid grid has {:?}", s.dims, dims)));
+        }
+        let len = s.fraction.len();
+        if s.particle.len() != len || s.cell.len() != len {
+            return Err(bad(format!("{} particles, {} cells, {} fractions", s.particle.len(), s.cell.len(), len)));
+        }
+        let ncell = g.len(loc) as u32;
+        if let Some(e) = (0..len).find(|&e| {
+            s.particle[e] as usize >= n_particles || s.cell[e] >= ncell || !(s.fraction[e] > 0.0 && s.fraction[e] <= 1.0)
+        }) {
+            return Err(bad(format!(
+                "entry {e}: particle {} cell {} fraction {} (particles < {n_particles}, cells < {ncell}, 0 < fraction ≤ 1)",
+                s.particle[e], s.cell[e], s.fraction[e]
+            )));
+        }
+        let d = &mut out.at[loc.index()];
+        d.particle.clone_from(&s.particle.0);
+        d.cell.clone_from(&s.cell.0);
+        d.fraction.clone_from(&s.fraction.0);
+    }
+    Ok(())
+}
+
+type SparseFractionsMsg = schema::SparseFractions;
+
+/// Copies the internal occupancy into a schema message (buffers reused).
+pub fn to_message(g: &GridSpec, occ: &Occupancy, step: u64, out: &mut schema::Occupancy) {
+    out.step = step;
+    let copy = |s: &SparseFractions, loc: Location, m: &mut SparseFractionsMsg| {
+        m.dims = g.dims(loc).map(|d| d as u32);
+        m.particle.0.clone_from(&s.particle);
+        m.cell.0.clone_from(&s.cell);
+        m.fraction.0.clone_from(&s.fraction);
+    };
+    copy(occ.get(Location::Centre), Location::Centre, &mut out.centre);
+    copy(occ.get(Location::Face(0)), Location::Face(0), &mut out.face_x);
+    copy(occ.get(Location::Face(1)), Location::Face(1), &mut out.face_y);
+    copy(occ.get(Location::Face(2)), Location::Face(2), &mut out.face_z);
+}
+
+/// An empty schema occupancy.
+pub fn empty_occupancy_message() -> schema::Occupancy {
+    schema::Occupancy {
+        step: 0,
+        centre: Default::default(),
+        face_x: Default::default(),
+        face_y: Default::default(),
+        face_z: Default::default(),
+    }
+}
+
+impl FluidBackend for FluidAdapter {
+    fn grid(&self) -> GridDescription {
+        GridDescription::from_spec(&self.spec)
+    }
+
+    fn start(
+        &mut self,
+        props: &ParticleProperties,
+        kin: &ParticleKinematics,
+        occ: &schema::Occupancy,
+    ) -> Result<ExchangeReport, CouplerError> {
+        let t0 = Instant::now();
+        let n = props.ids.len();
+        check_len("dem", 0, "properties.density_kg_m3", props.density_kg_m3.len(), n)?;
+        if let Some((p, d)) = props.density_kg_m3.iter().enumerate().find(|(_, d)| !(d.is_finite() && **d > 0.0)) {
+            return Err(CouplerError::InvalidInput {
+                what: format!("particle {} density", props.ids[p]),
+                detail: format!("{d} kg/m³ must be finite and > 0"),
+            });
+        }
+        self.density_kg_m3.clone_from(&props.density_kg_m3.0);
+        self.force_buf = vec![0.0; 3 * n];
+        self.torque_buf = vec![0.0; 3 * n];
+        self.take_state(kin, occ)?;
+        // ρ̄⁰ by eq. 4 and ũ⁰ blended by eq. 7 (always by overwrite at the start).
+        let view = ParticleView {
+            position_m: self.kin.positions_m.as_slice(),
+            velocity_m_s: self.kin.velocities_m_s.as_slice(),
+            omega_rad_s: self.kin.angular_velocities_rad_s.as_slice(),
+            density_kg_m3: &self.density_kg_m3,
+        };
+        let [v0, v1, v2] = &mut self.state.velocity_m_s.c;
+        let [f0, f1, f2] = &mut self.force.c;
+        let r = self.exchange.initialize(&self.layout, &self.occ, &view, &mut self.state.density_kg_m3, [v0, v1, v2], [f0, f1, f2]);
+        self.force.fill_zero();
+        Ok(self.report(0, r, t0))
+    }
+
+    fn advance(&mut self, ctl: &StepControl) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
+        let t0 = Instant::now();
+        let d = self.solver.step(&mut self.state, &self.force, ctl.dt_s)?;
+        self.last_dt_s = ctl.dt_s;
+        let t1 = Instant::now();
+        if self.exchange.mode() == Handover::Source {
+            self.solver.acceleration_without_force(&self.state, &self.force, &mut self.accel_wo_force);
+        }
+        let v = ParticleView {
+            position_m: self.kin.positions_m.as_slice(),
+            velocity_m_s: self.kin.velocities_m_s.as_slice(),
+            omega_rad_s: self.kin.angular_velocities_rad_s.as_slice(),
+            density_kg_m3: &self.density_kg_m3,
+        };
+        // Overwrite mode: no F acted in the step, Dũ/Dt is the whole acceleration. Source
+        // mode: the fluid subtracts F/ρ̄_face itself (eq. 5's divisor ρ̄).
+        let (accel, force) = match self.exchange.mode() {
+            Handover::Overwrite => (self.solver.acceleration(), None),
+            Handover::Source => (&self.accel_wo_force, None),
+        };
+        let a = &accel.c;
+        hydro_loads(
+            &self.spec,
+            &self.layout,
+            &self.occ,
+            &v,
+            [&a[0], &a[1], &a[2]],
+            force,
+            &self.state.density_kg_m3,
+            &mut self.force_buf,
+            &mut self.torque_buf,
+        );
+        let loads = HydroLoads {
+            step: ctl.step,
+            ids: self.kin.ids.clone(),
+            force_n: self.force_buf.clone().into(),
+            torque_n_m: self.torque_buf.clone().into(),
+        };
+        let mut stage = BTreeMap::new();
+        stage.insert("fluid_sgs".to_string(), d.timings.sgs_s);
+        stage.insert("fluid_momentum".to_string(), d.timings.momentum_s);
+        stage.insert("fluid_pressure".to_string(), d.timings.pressure_s);
+        stage.insert("fluid_poisson".to_string(), d.timings.poisson_s);
+        stage.insert("fluid_diagnostics".to_string(), d.timings.diagnostics_s);
+        stage.insert("fluid_step".to_string(), (t1 - t0).as_secs_f64());
+        stage.insert("hydro_loads".to_string(), t1.elapsed().as_secs_f64());
+        let diag = FluidDiagnostics {
+            step: ctl.step,
+            cfl: d.cfl,
+            max_div_1_s: d.max_divergence_1_s,
+            poisson_iters: d.cg_iterations as u32,
+            poisson_residual: d.cg_residual.unwrap_or(0.0),
+            ke_j: d.kinetic_energy_j,
+            stage_time_s: stage,
+        };
+        Ok((loads, diag))
+    }
+
+    fn exchange(&mut self, kin: &ParticleKinematics, occ: &schema::Occupancy) -> Result<ExchangeReport, CouplerError> {
+        let t0 = Instant::now();
+        if self.last_dt_s <= 0.0 {
+            return Err(CouplerError::Protocol { side: "fluid".into(), step: kin.step, detail: "exchange before the first advance".into() });
+        }
+        self.take_state(kin, occ)?;
+        let view = ParticleView {
+            position_m: self.kin.positions_m.as_slice(),
+            velocity_m_s: self.kin.velocities_m_s.as_slice(),
+            omega_rad_s: self.kin.angular_velocities_rad_s.as_slice(),
+            density_kg_m3: &self.density_kg_m3,
+        };
+        let [v0, v1, v2] = &mut self.state.velocity_m_s.c;
+        let [f0, f1, f2] = &mut self.force.c;
+        let r = self.exchange.update(
+            &self.layout,
+            &self.occ,
+            &view,
+            &mut self.state.density_kg_m3,
+            [v0, v1, v2],
+            [f0, f1, f2],
+            self.last_dt_s,
+        );
+        Ok(self.report(kin.step, r, t0))
+    }
+}

@@ -1,0 +1,177 @@
+//! `cosim run`: validate the scene, create the output folder, run the stages the scene needs
+//! (bed generation, the coupled run), and write `summary.json`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+use serde_json::json;
+
+use super::Outcome;
+use crate::CouplerError;
+use crate::progress::{Progress, ProgressMode, ProgressSink};
+use crate::scene::{self, LoadedScene, summary::SceneSummary, to_dem};
+
+/// How a stage ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageStatus {
+    /// The stage ran to completion.
+    Done,
+    /// The scene needs this stage but this build cannot run it yet.
+    NotAvailable,
+}
+
+/// One stage of a run, as written into `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageReport {
+    /// Stage name ("bed", "coupled").
+    pub name: String,
+    /// How it ended.
+    pub status: StageStatus,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Steps taken (DEM sub-steps for the bed; coupling steps for the coupled run).
+    pub steps: u64,
+    /// Simulated time reached, s.
+    pub simulated_time_s: f64,
+    /// Stage-specific results (files written, final diagnostics) or why it is not available.
+    pub detail: serde_json::Value,
+}
+
+fn io_err(action: &str, path: &Path) -> impl FnOnce(std::io::Error) -> CouplerError {
+    let (action, path) = (action.to_string(), path.to_path_buf());
+    move |source| CouplerError::Io { action, path, source }
+}
+
+/// `cosim run SCENE [--out DIR]`.
+pub(super) fn run(arg: &str, out: Option<&Path>, quiet: bool) -> Result<Outcome, CouplerError> {
+    let started = Instant::now();
+    let loaded = scene::load(arg)?;
+    let dir = loaded.output_dir(out);
+    std::fs::create_dir_all(&dir).map_err(io_err("creating output folder", &dir))?;
+    let scene_copy = dir.join("scene.toml");
+    std::fs::write(&scene_copy, &loaded.text).map_err(io_err("writing", &scene_copy))?;
+    let mut progress =
+        Progress::new(if quiet { ProgressMode::Silent } else { ProgressMode::auto() });
+    println!("cosim {}: running {} into {}", env!("CARGO_PKG_VERSION"), loaded.origin, dir.display());
+
+    let mut stages = Vec::new();
+    if loaded.scene.particles.bed.is_some() {
+        stages.push(bed_stage(&loaded, &dir, &mut progress)?);
+    }
+    if loaded.scene.physics.fluid {
+        stages.push(coupled_stage(&loaded, &dir, &mut progress)?);
+    }
+
+    let wall_s = started.elapsed().as_secs_f64();
+    for s in &stages {
+        match s.status {
+            StageStatus::Done => println!(
+                "stage {:<8} done: {} steps, {:.4} s simulated, {:.1} s wall",
+                s.name, s.steps, s.simulated_time_s, s.wall_s
+            ),
+            StageStatus::NotAvailable => println!(
+                "stage {:<8} NOT AVAILABLE in this build: {}",
+                s.name,
+                s.detail.get("reason").and_then(|r| r.as_str()).unwrap_or("")
+            ),
+        }
+    }
+    let summary = json!({
+        "cosim_version": env!("CARGO_PKG_VERSION"),
+        "scene": loaded.scene.name,
+        "origin": loaded.origin.to_string(),
+        "output_dir": dir.display().to_string(),
+        "wall_s": wall_s,
+        "threads": rayon::current_num_threads(),
+        "stages": stages,
+        "scene_summary": SceneSummary::of(&loaded),
+    });
+    let path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| CouplerError::Encode {
+        message: "summary.json".into(),
+        detail: e.to_string(),
+    })?;
+    std::fs::write(&path, text + "\n").map_err(io_err("writing", &path))?;
+    println!("wrote {} ({wall_s:.1} s wall)", path.display());
+    Ok(Outcome::Ok)
+}
+
+/// Bed generation: seeded random insertion, dry settling under full gravity, saved as
+/// DIR/bed.csv (the `dem::bed` file format).
+fn bed_stage(
+    l: &LoadedScene,
+    dir: &Path,
+    progress: &mut dyn ProgressSink,
+) -> Result<StageReport, CouplerError> {
+    let t0 = Instant::now();
+    let s = &l.scene;
+    let Some(bed) = s.particles.bed.as_ref() else {
+        return Err(CouplerError::InvalidInput {
+            what: "scene".into(),
+            detail: "the bed stage needs [particles.bed]".into(),
+        });
+    };
+    let world = to_dem::world(s, true)?;
+    let law = to_dem::contact_law(s)?;
+    let spec = to_dem::bed_spec(bed);
+    let params = to_dem::settle_params(s, bed);
+    let mut p = dem::bed::insert_random(&spec, &world)?;
+    progress.note(&format!(
+        "[bed] inserted {} particles at random (seed {}); settling under gravity",
+        p.len(),
+        bed.seed
+    ));
+    progress.begin("bed settling", bed.settle.max_time_s);
+    let report = dem::bed::settle(&mut p, &world, &law, &params, &mut |sp| {
+        progress.update(sp.time_s, sp.steps)
+    })?;
+    progress.end(report.time_s, report.steps);
+    let g = world.gravity.vector();
+    let up = if g.norm() > 0.0 { -g.normalize() } else { nalgebra::Vector3::y() };
+    let stats = dem::bed::stats(&p, &world, &up)?;
+    let path: PathBuf = dir.join("bed.csv");
+    dem::bed::save(&p, &path)?;
+    Ok(StageReport {
+        name: "bed".into(),
+        status: StageStatus::Done,
+        wall_s: t0.elapsed().as_secs_f64(),
+        steps: report.steps,
+        simulated_time_s: report.time_s,
+        detail: json!({
+            "file": path.display().to_string(),
+            "particles": p.len(),
+            "dt_s": report.dt_s,
+            "ke_j_per_kg": report.ke_j_per_kg,
+            "contacts": report.contacts,
+            "max_overlap_ratio": report.max_overlap_ratio,
+            "mean_height_m": stats.mean_height_m,
+            "top_m": stats.top_m,
+            "mean_coordination": stats.mean_coordination,
+        }),
+    })
+}
+
+/// The coupled fluid–DEM run.
+fn coupled_stage(
+    l: &LoadedScene,
+    _dir: &Path,
+    progress: &mut dyn ProgressSink,
+) -> Result<StageReport, CouplerError> {
+    // >>> CALL SITE of the coupling driver (issue 5, `coupler::driver`): run the coupled
+    // stage of `l` into `_dir` (run.mcap per l.scene.recording), reporting through
+    // `progress`, starting from DIR/bed.csv when the scene generated a bed, and return its
+    // StageReport (status Done, steps, simulated time, final diagnostics in `detail`).
+    let reason = "the coupled fluid–DEM driver (coupler::driver, issue 5) is not in this \
+                  build yet; the stages above ran";
+    progress.note(&format!("[coupled] not available: {reason}"));
+    Ok(StageReport {
+        name: "coupled".into(),
+        status: StageStatus::NotAvailable,
+        wall_s: 0.0,
+        steps: 0,
+        simulated_time_s: 0.0,
+        detail: json!({ "reason": reason, "duration_s": l.scene.coupling.duration_s }),
+    })
+}

@@ -1,0 +1,394 @@
+//! The coupled driver: the serial coupling step of DESIGN §3 as a short sequence of named
+//! stages ([`Coupling::step`]), and [`run`], which builds the backends from a scene, loops steps
+//! with the adaptive Δt, reports progress and writes `run.mcap` and `summary.json`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::CouplerError;
+use crate::backend::dem::DemAdapter;
+use crate::backend::fluid::FluidAdapter;
+use crate::backend::{DemBackend, ExchangeReport, FluidBackend, ParticleProperties};
+use crate::exchange::Handover;
+use crate::occupancy::OccupancyParams;
+use crate::progress::ProgressSink;
+use crate::record::{Recorder, RecorderOptions, RecorderSender};
+use crate::schema::{
+    Channel, DemDiagnostics, FluidDiagnostics, HydroLoads, Message, Occupancy, ParticleKinematics, StepControl,
+};
+use crate::substep::{self, SubstepRequest};
+use crate::transport::Mode;
+use crate::transport::threads::{DemThread, FluidThread};
+
+/// Time-stepping options of a coupled run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOptions {
+    /// Largest coupling Δt, s (the fluid's own CFL/viscous limit applies too). Default 1e-3.
+    pub dt_max_s: f64,
+    /// Smallest Δt before the run stops with an error, s. Default 1e-7.
+    pub dt_min_s: f64,
+    /// DEM sub-step policy. Default auto.
+    pub substeps: SubstepRequest,
+}
+
+impl Default for StepOptions {
+    fn default() -> Self {
+        Self { dt_max_s: 1e-3, dt_min_s: 1e-7, substeps: SubstepRequest::Auto }
+    }
+}
+
+/// Everything one coupling step produced (the messages, plus the fluid's exchange report).
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// The step control sent to both sides.
+    pub control: StepControl,
+    /// Loads of eqs. 5–6 (fluid → DEM).
+    pub loads: HydroLoads,
+    /// Particle state at the end of the step (DEM → fluid).
+    pub kinematics: ParticleKinematics,
+    /// Occupancy at the end of the step (DEM → fluid).
+    pub occupancy: Occupancy,
+    /// Fluid diagnostics.
+    pub fluid: FluidDiagnostics,
+    /// DEM diagnostics.
+    pub dem: DemDiagnostics,
+    /// Exchange (eqs. 4, 7, 8) report.
+    pub exchange: ExchangeReport,
+}
+
+/// Wall time of the stages summed over a run, s.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct StageTotals {
+    /// Fluid advance + loads (steps 1–2), as seen by the driver.
+    pub fluid_advance_s: f64,
+    /// DEM sub-steps + occupancy (steps 3–4).
+    pub dem_advance_s: f64,
+    /// Exchange (step 5).
+    pub exchange_s: f64,
+    /// Handing messages to the recorder.
+    pub record_s: f64,
+    /// Per-stage times reported by the sides, summed, s.
+    pub sides_s: BTreeMap<String, f64>,
+}
+
+/// A coupled pair of backends stepping with the serial scheme.
+pub struct Coupling<F: FluidBackend, D: DemBackend> {
+    fluid: F,
+    dem: D,
+    props: ParticleProperties,
+    opts: StepOptions,
+    step: u64,
+    t_s: f64,
+    stable_dt_s: f64,
+    recorder: Option<RecorderSender>,
+    kinematics: ParticleKinematics,
+    substeps_total: u64,
+    totals: StageTotals,
+}
+
+impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
+    /// Handshake and start: grid to the DEM, particle properties to the fluid, initial ρ̄ and
+    /// blending from the initial particle state.
+    pub fn start(mut fluid: F, mut dem: D, opts: StepOptions, recorder: Option<RecorderSender>) -> Result<Self, CouplerError> {
+        if !(opts.dt_max_s > 0.0 && opts.dt_min_s > 0.0 && opts.dt_min_s <= opts.dt_max_s) {
+            return Err(CouplerError::InvalidInput {
+                what: "coupling time steps".into(),
+                detail: format!("dt_min_s {} and dt_max_s {} must be > 0 with dt_min_s ≤ dt_max_s", opts.dt_min_s, opts.dt_max_s),
+            });
+        }
+        let grid = fluid.grid();
+        let props = dem.properties();
+        let (kin, occ) = dem.start(&grid)?;
+        let rep = fluid.start(&props, &kin, &occ)?;
+        if let Some(r) = &recorder {
+            r.record(0, 0.0, kin.clone())?;
+            r.record(0, 0.0, occ)?;
+        }
+        Ok(Self {
+            fluid,
+            dem,
+            props,
+            opts,
+            step: 0,
+            t_s: 0.0,
+            stable_dt_s: rep.stable_dt_s,
+            recorder,
+            kinematics: kin,
+            substeps_total: 0,
+            totals: StageTotals::default(),
+        })
+    }
+
+    /// Simulated time, s.
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+    /// DEM sub-steps taken.
+    pub fn substeps_total(&self) -> u64 {
+        self.substeps_total
+    }
+    /// The fluid backend.
+    pub fn fluid(&self) -> &F {
+        &self.fluid
+    }
+    /// The DEM backend.
+    pub fn dem(&self) -> &D {
+        &self.dem
+    }
+    /// Static particle properties from the handshake.
+    pub fn properties(&self) -> &ParticleProperties {
+        &self.props
+    }
+    /// Particle state at the current time.
+    pub fn kinematics(&self) -> &ParticleKinematics {
+        &self.kinematics
+    }
+    /// Stage wall times so far.
+    pub fn totals(&self) -> &StageTotals {
+        &self.totals
+    }
+
+    /// The Δt of the next step: the fluid's stable step, capped by `dt_max_s` and by the time
+    /// left to `t_end_s`.
+    pub fn next_dt(&self, t_end_s: f64) -> Result<f64, CouplerError> {
+        let dt = self.stable_dt_s.min(self.opts.dt_max_s);
+        if !(dt >= self.opts.dt_min_s) {
+            return Err(CouplerError::InvalidInput {
+                what: "fluid time step".into(),
+                detail: format!(
+                    "the stable Δt fell to {dt:e} s at t = {} s (step {}), below dt_min_s = {:e} s: the flow is blowing up or dt_min_s is too large",
+                    self.t_s, self.step, self.opts.dt_min_s
+                ),
+            });
+        }
+        let left = t_end_s - self.t_s;
+        // Avoid a sliver step at the end: stretch to the end if within 1 % of dt, else take
+        // half the remainder when the remainder is below two steps.
+        Ok(if left <= dt * 1.01 { left } else if left < 2.0 * dt { 0.5 * left } else { dt })
+    }
+
+    /// One serial coupling step n → n+1 of size `dt_s` (DESIGN §3).
+    pub fn step(&mut self, dt_s: f64) -> Result<StepRecord, CouplerError> {
+        let n_sub = substep::choose(dt_s, self.props.stable_dt_sub_s, self.opts.substeps)?;
+        let control = StepControl { step: self.step, t_s: self.t_s, dt_s, n_sub };
+        let t0 = Instant::now();
+        // 1–2. Fluid: advance with ρ̄ⁿ, Dũ/Dt, loads by eqs. 5–6.
+        let (loads, fluid) = self.fluid.advance(&control)?;
+        let t1 = Instant::now();
+        // 3–4. DEM: n_sub sub-steps with the loads held fixed, then kinematics and occupancy.
+        let (kinematics, occupancy, dem) = self.dem.advance(&control, &loads)?;
+        let t2 = Instant::now();
+        // 5. Fluid: ρ̄ⁿ⁺¹ (eq. 4), blending (eq. 7), F^{n+1} (eq. 8).
+        let exchange = self.fluid.exchange(&kinematics, &occupancy)?;
+        let t3 = Instant::now();
+        self.stable_dt_s = exchange.stable_dt_s;
+        self.t_s += dt_s;
+        self.step += 1;
+        self.substeps_total += n_sub as u64;
+        let rec = StepRecord { control, loads, kinematics, occupancy, fluid, dem, exchange };
+        self.record(&rec)?;
+        self.totals.fluid_advance_s += (t1 - t0).as_secs_f64();
+        self.totals.dem_advance_s += (t2 - t1).as_secs_f64();
+        self.totals.exchange_s += (t3 - t2).as_secs_f64();
+        self.totals.record_s += t3.elapsed().as_secs_f64();
+        for (k, v) in rec.fluid.stage_time_s.iter().chain(rec.dem.stage_time_s.iter()) {
+            *self.totals.sides_s.entry(k.clone()).or_insert(0.0) += v;
+        }
+        self.kinematics.clone_from(&rec.kinematics);
+        Ok(rec)
+    }
+
+    fn record(&self, rec: &StepRecord) -> Result<(), CouplerError> {
+        let Some(r) = &self.recorder else { return Ok(()) };
+        let (s, t) = (rec.control.step, rec.control.t_s);
+        let t1 = t + rec.control.dt_s;
+        let send = |ch: Channel, tt: f64, m: &dyn Fn() -> Message| -> Result<(), CouplerError> {
+            if r.wants(ch, s) { r.record(s, tt, m()) } else { Ok(()) }
+        };
+        send(Channel::Step, t, &|| rec.control.clone().into())?;
+        send(Channel::Loads, t1, &|| rec.loads.clone().into())?;
+        send(Channel::FluidDiagnostics, t1, &|| rec.fluid.clone().into())?;
+        send(Channel::Kinematics, t1, &|| rec.kinematics.clone().into())?;
+        send(Channel::Occupancy, t1, &|| rec.occupancy.clone().into())?;
+        send(Channel::DemDiagnostics, t1, &|| rec.dem.clone().into())?;
+        Ok(())
+    }
+
+    /// Steps until `t_end_s`, reporting progress; returns the last step's record.
+    pub fn run_until(&mut self, t_end_s: f64, progress: &mut dyn ProgressSink) -> Result<Option<StepRecord>, CouplerError> {
+        let mut last = None;
+        while self.t_s < t_end_s * (1.0 - 1e-12) {
+            let dt = self.next_dt(t_end_s)?;
+            last = Some(self.step(dt)?);
+            progress.update(self.t_s, self.step);
+        }
+        Ok(last)
+    }
+}
+
+/// What `summary.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Scene name.
+    pub scene: String,
+    /// Transport mode.
+    pub mode: String,
+    /// Wall time of the coupled run, s.
+    pub wall_s: f64,
+    /// Coupling steps.
+    pub steps: u64,
+    /// DEM sub-steps in all.
+    pub substeps: u64,
+    /// Simulated time reached, s.
+    pub t_end_s: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Final fluid diagnostics.
+    pub final_fluid: Option<FluidDiagnostics>,
+    /// Final DEM diagnostics.
+    pub final_dem: Option<DemDiagnostics>,
+    /// Final exchange report.
+    pub final_exchange: Option<ExchangeReport>,
+    /// Stage wall times.
+    pub stages: StageTotals,
+    /// rayon threads.
+    pub threads: usize,
+    /// The log, if recorded.
+    pub log: Option<String>,
+}
+
+/// Options of [`run`] that do not come from the scene.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Output folder (run.mcap, summary.json).
+    pub out_dir: PathBuf,
+    /// Transport mode.
+    pub mode: Mode,
+    /// Handover mode of eqs. 7–8.
+    pub handover: Handover,
+}
+
+/// Runs a coupled scene end to end: builds the backends, steps to `coupling.duration_s`,
+/// writes `out_dir/run.mcap` (when recording is on) and `out_dir/summary.json`.
+pub fn run(
+    scene: &crate::scene::LoadedScene,
+    opts: &RunOptions,
+    progress: &mut dyn ProgressSink,
+) -> Result<RunSummary, CouplerError> {
+    let s = &scene.scene;
+    if !s.physics.fluid {
+        return Err(CouplerError::InvalidInput {
+            what: "physics.fluid".into(),
+            detail: "false: the coupled driver needs the fluid; dry DEM scenes run through the bed generator".into(),
+        });
+    }
+    let particles = scene_particles(scene)?;
+    let (fluid, dem, step_opts) = crate::backend::build::from_scene(scene, &particles, opts.handover)?;
+    std::fs::create_dir_all(&opts.out_dir).map_err(|e| io_error(&opts.out_dir, e))?;
+    let log_path = opts.out_dir.join("run.mcap");
+    let recorder = if s.physics.recording {
+        let policy = crate::backend::build::record_policy(&s.recording);
+        let options = RecorderOptions { policy, ..Default::default() };
+        let threads = rayon::current_num_threads();
+        let header = crate::record::LogHeader::standard(opts.mode.name(), threads, threads, &format!("{policy:?}"), Some(scene.text.clone()));
+        Some(Recorder::start(&log_path, options, &header)?)
+    } else {
+        None
+    };
+    let sender = recorder.as_ref().map(|r| r.sender());
+    let duration = s.coupling.duration_s;
+    let t0 = Instant::now();
+    progress.begin("coupled run", duration);
+    let result = match opts.mode {
+        Mode::InProcess => drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress),
+        Mode::Thread => {
+            let f = FluidThread::spawn(fluid)?;
+            let d = DemThread::spawn(dem)?;
+            drive(Coupling::start(f, d, step_opts, sender)?, duration, progress)
+        }
+    };
+    let wall = t0.elapsed().as_secs_f64();
+    if let Err(e) = &result
+        && let Some(r) = &recorder
+    {
+        let fault = crate::schema::Fault {
+            side: crate::schema::Side::Coupler,
+            step: 0,
+            kind: crate::schema::FaultKind::Backend,
+            detail: e.to_string(),
+            particle: None,
+            cell: None,
+            field: None,
+            value: None,
+        };
+        let _ = r.record(0, 0.0, fault);
+    }
+    let log = match recorder {
+        Some(r) => Some(r.finish()?.path),
+        None => None,
+    };
+    let (steps, substeps, t_end, n_particles, last, stages) = result?;
+    progress.end(t_end, steps);
+    let summary = RunSummary {
+        scene: s.name.clone(),
+        mode: opts.mode.name().into(),
+        wall_s: wall,
+        steps,
+        substeps,
+        t_end_s: t_end,
+        particles: n_particles,
+        final_fluid: last.as_ref().map(|r| r.fluid.clone()),
+        final_dem: last.as_ref().map(|r| r.dem.clone()),
+        final_exchange: last.as_ref().map(|r| r.exchange.clone()),
+        stages,
+        threads: rayon::current_num_threads(),
+        log,
+    };
+    let path = opts.out_dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| CouplerError::InvalidInput { what: "summary".into(), detail: e.to_string() })?;
+    std::fs::write(&path, text).map_err(|e| io_error(&path, e))?;
+    Ok(summary)
+}
+
+type DriveResult = (u64, u64, f64, usize, Option<StepRecord>, StageTotals);
+
+fn drive<F: FluidBackend, D: DemBackend>(
+    mut c: Coupling<F, D>,
+    duration: f64,
+    progress: &mut dyn ProgressSink,
+) -> Result<DriveResult, CouplerError> {
+    let last = c.run_until(duration, progress)?;
+    Ok((c.steps(), c.substeps_total(), c.t_s(), c.properties().ids.len(), last, c.totals().clone()))
+}
+
+fn io_error(path: &Path, e: std::io::Error) -> CouplerError {
+    CouplerError::InvalidInput { what: path.display().to_string(), detail: format!("cannot write: {e}") }
+}
+
+/// The particles of a scene as explicit spheres (list or saved bed file).
+fn scene_particles(scene: &crate::scene::LoadedScene) -> Result<Vec<crate::scene::types::ParticleSpec>, CouplerError> {
+    let p = &scene.scene.particles;
+    if let Some(list) = &p.list {
+        return Ok(list.clone());
+    }
+    if p.bed.is_some() || p.file.is_some() {
+        return Err(CouplerError::InvalidInput {
+            what: "particles".into(),
+            detail: "generated beds and bed files are not wired into the coupled driver yet; give [[particles.list]]".into(),
+        });
+    }
+    Ok(Vec::new())
+}
+
+/// Keeps the occupancy parameters type in the public API of this module.
+pub type OccupancyOptions = OccupancyParams;
+
+/// The `fluid` and `dem` adapters, in-process.
+pub type InProcess = Coupling<FluidAdapter, DemAdapter>;

@@ -1,0 +1,602 @@
+//! The solid–liquid exchange of the seed paper, eqs. 4–8, over grid-located arrays and
+//! per-particle data: mixture density (4), hydrodynamic force and torque (5)–(6), velocity
+//! blending (7) and the interaction force handed to the next step (8).
+//!
+//! # Decisions (made on evidence; see `tests/tests/momentum.rs`, `neutral_sphere.rs` and the
+//! unit tests below)
+//!
+//! **Divisor of eqs. 5–6: the cell's mixture density ρ̄ (not the fluid density ρ).** The fluid
+//! solves ρ̄ Dũ/Dt = −∇p + ∇·σ + (ρ̄ − ρ)g + F per unit volume of mixture. The particle owns the
+//! mass share ρ_p φ/ρ̄ of a cell, so its share of the cell's momentum change *excluding the
+//! interaction force* is (ρ_p φ/ρ̄)(ρ̄ Dũ/Dt − F)Δ³ = ρ_p φ Δ³ (Dũ/Dt − F/ρ̄). With ρ̄ the particle
+//! share plus the pure-fluid share ρ(1−φ)/ρ̄ add up to the whole cell for any F (unit test
+//! `divisor_rho_bar_splits_cell_momentum_exactly`); with ρ they do not as soon as ρ_p ≠ ρ and F ≠ 0
+//! (the same test shows the defect). For a neutrally buoyant particle ρ̄ = ρ and both agree.
+//!
+//! **Eqs. 7–8: overwrite, not source.** After the fluid step the coupler overwrites the
+//! face velocity with the blend (7) and ρ̄ with (4); F^{n+1} of (8) is computed and reported as
+//! the momentum handed over, but it is not added again as a source in the next step (the fluid
+//! receives F = 0). Evidence:
+//! 1. Momentum. The fluid integrates ρ̄ⁿ⁺¹ ∂u/∂t = … + F with ρ̄ frozen over the step, so a
+//!    source F^{n+1} raises the momentum by exactly F^{n+1}Δt *on top of* the jump
+//!    (ρ̄ⁿ⁺¹ − ρ̄ⁿ)ũⁿ⁺¹ that the density update already made; eq. 8 assumed the start state
+//!    ρ̄ⁿũⁿ⁺¹. The source form therefore injects the spurious momentum Σ(ρ̄ⁿ⁺¹ − ρ̄ⁿ)ũⁿ⁺¹Δ³ every
+//!    step a particle moves; the overwrite form changes the mixture momentum by exactly
+//!    ΣF^{n+1}Δ³Δt (the `momentum` case measures both: [`HandoverReport::source_defect`]).
+//! 2. Rigidity. With RK3 a source applied over the three stages is convected and projected
+//!    before it acts, so the particle region is rigid only at the end of the *next* step; the
+//!    overwrite makes it rigid at t^{n+1}, where eqs. 5–6 are evaluated next.
+//!
+//! Consequently the fluid acceleration Dũ/Dt of eq. 5 is measured from the (blended) start
+//! state of the fluid step, which contains no F, so the F term of (5)–(6) is zero in overwrite
+//! mode; [`hydro_loads`] keeps the general form for the source mode.
+//!
+//! **Gravity.** The submerged weight (ρ_p − ρ)V g reaches the particle through the fluid term
+//! (ρ̄ − ρ)g inside Dũ/Dt; a coupled DEM must run with gravity off (`backend::dem` enforces it).
+//!
+//! Face densities are the arithmetic mean of the two neighbouring cell centres, as in the fluid
+//! solver, so the momentum Σρ̄_face u Δ³ computed here is the fluid's own. Wall faces (the fixed
+//! normal velocity on a wall axis) are never blended and carry no load.
+
+use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
+
+/// How a field array is laid out: maps a logical location index to a slot of the array.
+pub trait FieldLayout {
+    /// Length of every field array.
+    fn len(&self) -> usize;
+    /// Whether the arrays are empty.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Slot of point `idx` of location `loc`.
+    fn index(&self, loc: Location, idx: [usize; 3]) -> usize;
+}
+
+/// The dense layout of [`GridSpec`] itself: each location its own `i + nx·(j + ny·k)` array,
+/// sized for the largest location (used by tests and by backends without their own layout).
+#[derive(Debug, Clone)]
+pub struct DenseLayout(pub GridSpec);
+
+impl FieldLayout for DenseLayout {
+    fn len(&self) -> usize {
+        let n = self.0.n;
+        (n[0] + 1) * (n[1] + 1) * (n[2] + 1)
+    }
+    fn index(&self, loc: Location, idx: [usize; 3]) -> usize {
+        self.0.linear(loc, idx)
+    }
+}
+
+/// How the blended state reaches the fluid (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Handover {
+    /// Overwrite ũ by eq. 7 after the fluid step (default; momentum-exact).
+    Overwrite,
+    /// Keep ũ, hand F^{n+1} of eq. 8 to the next fluid step as a body force (for comparison).
+    Source,
+}
+
+/// Per-particle data the exchange needs, flat arrays with 3 values per particle.
+#[derive(Debug, Clone, Copy)]
+pub struct ParticleView<'a> {
+    /// Centre positions, m.
+    pub position_m: &'a [f64],
+    /// Velocities, m/s.
+    pub velocity_m_s: &'a [f64],
+    /// Angular velocities, rad/s.
+    pub omega_rad_s: &'a [f64],
+    /// Densities ρ_p, kg/m³, one per particle.
+    pub density_kg_m3: &'a [f64],
+}
+
+impl ParticleView<'_> {
+    fn x(&self, p: usize) -> [f64; 3] {
+        [self.position_m[3 * p], self.position_m[3 * p + 1], self.position_m[3 * p + 2]]
+    }
+    fn v(&self, p: usize) -> [f64; 3] {
+        [self.velocity_m_s[3 * p], self.velocity_m_s[3 * p + 1], self.velocity_m_s[3 * p + 2]]
+    }
+    fn w(&self, p: usize) -> [f64; 3] {
+        [self.omega_rad_s[3 * p], self.omega_rad_s[3 * p + 1], self.omega_rad_s[3 * p + 2]]
+    }
+}
+
+/// Whether face `idx` normal to `ax` is a wall face (fixed normal velocity, not an unknown).
+#[inline]
+pub fn is_wall_face(grid: &GridSpec, ax: usize, idx: [usize; 3]) -> bool {
+    !grid.periodic[ax] && (idx[ax] == 0 || idx[ax] == grid.n[ax])
+}
+
+/// The two cell centres adjacent to interior face `idx` normal to `ax` (low, high).
+#[inline]
+fn face_cells(grid: &GridSpec, ax: usize, idx: [usize; 3]) -> ([usize; 3], [usize; 3]) {
+    let mut lo = idx;
+    lo[ax] = if idx[ax] == 0 { grid.n[ax] - 1 } else { idx[ax] - 1 };
+    let mut hi = idx;
+    if hi[ax] == grid.n[ax] {
+        hi[ax] = 0;
+    }
+    (lo, hi)
+}
+
+/// ρ̄ at interior face `idx` normal to `ax`: mean of the two neighbouring centres.
+#[inline]
+pub fn face_density<L: FieldLayout>(grid: &GridSpec, layout: &L, rho: &[f64], ax: usize, idx: [usize; 3]) -> f64 {
+    let (lo, hi) = face_cells(grid, ax, idx);
+    0.5 * (rho[layout.index(Location::Centre, lo)] + rho[layout.index(Location::Centre, hi)])
+}
+
+#[inline]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// Eqs. 5–6 without contacts: the hydrodynamic force (N) and torque about the centre (N·m) of
+/// each particle, ρ_p Σ φ Δ³ (Dũ/Dt − F/ρ̄) and ρ_p Σ φ Δ³ r × (Dũ/Dt − F/ρ̄), summed over the
+/// particle's occupied face locations (each velocity component at its own faces, r from the
+/// centre to the face by minimum image). `accel` is Dũ/Dt at the faces (m/s²); `force` is the
+/// body force F (N/m³) that acted in the fluid step, or `None` when none did (overwrite mode).
+/// Outputs are flat, 3 per particle, overwritten.
+pub fn hydro_loads<L: FieldLayout>(
+    grid: &GridSpec,
+    layout: &L,
+    occ: &Occupancy,
+    particles: &ParticleView,
+    accel: [&[f64]; 3],
+    force: Option<[&[f64]; 3]>,
+    rho: &[f64],
+    force_n: &mut [f64],
+    torque_n_m: &mut [f64],
+) {
+    force_n.fill(0.0);
+    torque_n_m.fill(0.0);
+    let vol = grid.cell_volume_m3();
+    for ax in 0..3 {
+        let loc = Location::Face(ax);
+        let s: &SparseFractions = occ.get(loc);
+        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+        for e in 0..s.len() {
+            let p = s.particle[e] as usize;
+            let idx = grid.unlinear(loc, s.cell[e] as usize);
+            if is_wall_face(grid, ax, idx) {
+                continue;
+            }
+            let id = layout.index(loc, idx);
+            let mut acc = accel[ax][id];
+            if let Some(f) = force {
+                acc -= f[ax][id] / face_density(grid, layout, rho, ax, idx);
+            }
+            let df = particles.density_kg_m3[p] * s.fraction[e] * vol * acc;
+            let r = grid.min_image(sub(grid.position(loc, idx), particles.x(p)));
+            force_n[3 * p + ax] += df;
+            // r × (df e_ax)
+            torque_n_m[3 * p + a1] += r[a2] * df;
+            torque_n_m[3 * p + a2] -= r[a1] * df;
+        }
+    }
+}
+
+/// Mixture momentum Σ ρ̄_face u Δ³ over the interior faces, kg·m/s (diagnostics; O(cells)).
+pub fn mixture_momentum<L: FieldLayout>(grid: &GridSpec, layout: &L, rho: &[f64], vel: [&[f64]; 3]) -> [f64; 3] {
+    let mut m = [0.0; 3];
+    let vol = grid.cell_volume_m3();
+    for ax in 0..3 {
+        let loc = Location::Face(ax);
+        let d = grid.dims(loc);
+        let mut s = 0.0;
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
+                    let idx = [i, j, k];
+                    if is_wall_face(grid, ax, idx) {
+                        continue;
+                    }
+                    s += face_density(grid, layout, rho, ax, idx) * vel[ax][layout.index(loc, idx)];
+                }
+            }
+        }
+        m[ax] = s * vol;
+    }
+    m
+}
+
+/// What one exchange update did (per step; reported in the diagnostics).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HandoverReport {
+    /// Momentum handed over by eq. 8, Σ F^{n+1} Δ³ Δt, kg·m/s.
+    pub momentum_kg_m_s: [f64; 3],
+    /// Mixture-momentum change the update made to the fluid state, kg·m/s: equals
+    /// `momentum_kg_m_s` to round-off in overwrite mode; in source mode the state change is
+    /// only the density jump (the handover comes with the next step).
+    pub state_change_kg_m_s: [f64; 3],
+    /// Σ (ρ̄ⁿ⁺¹_face − ρ̄ⁿ_face) ũⁿ⁺¹ Δ³, kg·m/s: the momentum the source form would inject on
+    /// top of eq. 8 (zero when no particle moves relative to the grid).
+    pub source_defect: [f64; 3],
+    /// Faces where F^{n+1} ≠ 0 may hold (touched this step).
+    pub faces_touched: usize,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Touched {
+    id: usize,
+    idx: [usize; 3],
+    m_old: f64,
+    u_new: f64,
+}
+
+/// Exchange state and scratch (dense scratch sized once; nothing allocates per step once the
+/// sparse lists have grown).
+#[derive(Debug, Clone)]
+pub struct Exchange {
+    grid: GridSpec,
+    fluid_density_kg_m3: f64,
+    mode: Handover,
+    prev_centre: SparseFractions,
+    prev_touched: [Vec<usize>; 3],
+    touched: [Vec<Touched>; 3],
+    mark: Vec<u32>,
+    phi: Vec<f64>,
+    acc: Vec<f64>,
+}
+
+impl Exchange {
+    /// An exchange for `grid` with pure-fluid density `fluid_density_kg_m3`; `layout_len` is the
+    /// length of the field arrays.
+    pub fn new(grid: GridSpec, fluid_density_kg_m3: f64, mode: Handover, layout_len: usize) -> Self {
+        Self {
+            grid,
+            fluid_density_kg_m3,
+            mode,
+            prev_centre: SparseFractions::default(),
+            prev_touched: Default::default(),
+            touched: Default::default(),
+            mark: vec![0; layout_len],
+            phi: vec![0.0; layout_len],
+            acc: vec![0.0; layout_len],
+        }
+    }
+
+    /// The handover mode.
+    pub fn mode(&self) -> Handover {
+        self.mode
+    }
+
+    /// Sets ρ̄ by eq. 4 from `occ` (centre fractions), restoring the cells of the previous
+    /// occupancy to ρ first. Several particles in one cell add up; the total is clamped to 1 by
+    /// scaling each share. Used at start-up; [`Exchange::update`] calls it every step.
+    pub fn set_density<L: FieldLayout>(&mut self, layout: &L, occ: &Occupancy, particles: &ParticleView, rho: &mut [f64]) {
+        let g = &self.grid;
+        let rf = self.fluid_density_kg_m3;
+        for &c in &self.prev_centre.cell {
+            rho[layout.index(Location::Centre, g.unlinear(Location::Centre, c as usize))] = rf;
+        }
+        let s = occ.get(Location::Centre);
+        for e in 0..s.len() {
+            let id = layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+            let p = s.particle[e] as usize;
+            self.phi[id] += s.fraction[e];
+            self.acc[id] += (particles.density_kg_m3[p] - rf) * s.fraction[e];
+        }
+        for e in 0..s.len() {
+            let id = layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+            if self.phi[id] != 0.0 {
+                let scale = if self.phi[id] > 1.0 { 1.0 / self.phi[id] } else { 1.0 };
+                rho[id] = rf + self.acc[id] * scale;
+                self.phi[id] = 0.0;
+                self.acc[id] = 0.0;
+            }
+        }
+        self.prev_centre.clone_from(s);
+    }
+
+    /// Start-up: ρ̄⁰ by eq. 4 and ũ⁰ blended by eq. 7 (by overwrite, whatever the mode), with
+    /// the force field left zero.
+    pub fn initialize<L: FieldLayout>(
+        &mut self,
+        layout: &L,
+        occ: &Occupancy,
+        particles: &ParticleView,
+        rho: &mut [f64],
+        vel: [&mut [f64]; 3],
+        force: [&mut [f64]; 3],
+    ) -> HandoverReport {
+        let mode = self.mode;
+        self.mode = Handover::Overwrite;
+        let r = self.update(layout, occ, particles, rho, vel, force, 1.0);
+        self.mode = mode;
+        r
+    }
+
+    /// Eqs. 4, 7, 8 at the end of a fluid step. `rho` holds ρ̄ⁿ and `vel` ũⁿ⁺¹ on entry; on exit
+    /// `rho` holds ρ̄ⁿ⁺¹ and, in overwrite mode, `vel` the blended ũ(p)ⁿ⁺¹ (eq. 7) and `force`
+    /// zero; in source mode `vel` is unchanged and `force` holds F^{n+1} (eq. 8, N/m³) at the
+    /// touched faces and zero elsewhere. `occ` and `particles` are the state at tⁿ⁺¹.
+    pub fn update<L: FieldLayout>(
+        &mut self,
+        layout: &L,
+        occ: &Occupancy,
+        particles: &ParticleView,
+        rho: &mut [f64],
+        vel: [&mut [f64]; 3],
+        force: [&mut [f64]; 3],
+        dt_s: f64,
+    ) -> HandoverReport {
+        let grid = self.grid.clone();
+        let g = &grid;
+        let vol = g.cell_volume_m3();
+        let mut rep = HandoverReport::default();
+        // 0. Clear the force left from the previous step.
+        for ax in 0..3 {
+            for &id in &self.prev_touched[ax] {
+                force[ax][id] = 0.0;
+            }
+            self.prev_touched[ax].clear();
+        }
+        // 1. The faces whose ρ̄ or ũ may change: faces of the old and new centre cells, and the
+        //    new face entries; record ρ̄ⁿ_face ũⁿ⁺¹ there.
+        for ax in 0..3 {
+            let mut list = std::mem::take(&mut self.touched[ax]);
+            list.clear();
+            let add = |idx: [usize; 3], mark: &mut [u32], list: &mut Vec<Touched>| {
+                if is_wall_face(g, ax, idx) {
+                    return;
+                }
+                let id = layout.index(Location::Face(ax), idx);
+                if mark[id] == 0 {
+                    mark[id] = 1;
+                    let m_old = face_density(g, layout, rho, ax, idx) * vel[ax][id];
+                    list.push(Touched { id, idx, m_old, u_new: vel[ax][id] });
+                }
+            };
+            for cells in [&self.prev_centre.cell, &occ.get(Location::Centre).cell] {
+                for &c in cells.iter() {
+                    let idx = g.unlinear(Location::Centre, c as usize);
+                    add(idx, &mut self.mark, &mut list);
+                    let mut up = idx;
+                    up[ax] += 1;
+                    if up[ax] == g.n[ax] && g.periodic[ax] {
+                        up[ax] = 0;
+                    }
+                    add(up, &mut self.mark, &mut list);
+                }
+            }
+            let s = occ.get(Location::Face(ax));
+            for &c in &s.cell {
+                add(g.unlinear(Location::Face(ax), c as usize), &mut self.mark, &mut list);
+            }
+            for t in &list {
+                self.mark[t.id] = 0;
+            }
+            self.touched[ax] = list;
+        }
+        // 2. ρ̄ⁿ⁺¹ by eq. 4.
+        self.set_density(layout, occ, particles, rho);
+        // 3. Blend by eq. 7 at each face family, then F^{n+1} by eq. 8.
+        for ax in 0..3 {
+            let loc = Location::Face(ax);
+            let s = occ.get(loc);
+            let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+            for (slot, t) in self.touched[ax].iter().enumerate() {
+                self.mark[t.id] = slot as u32 + 1;
+            }
+            for e in 0..s.len() {
+                let idx = g.unlinear(loc, s.cell[e] as usize);
+                if is_wall_face(g, ax, idx) {
+                    continue;
+                }
+                let id = layout.index(loc, idx);
+                let p = s.particle[e] as usize;
+                let r = g.min_image(sub(g.position(loc, idx), particles.x(p)));
+                let (v, w) = (particles.v(p), particles.w(p));
+                let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
+                self.phi[id] += s.fraction[e];
+                self.acc[id] += s.fraction[e] * u_rigid;
+            }
+            for e in 0..s.len() {
+                let idx = g.unlinear(loc, s.cell[e] as usize);
+                if is_wall_face(g, ax, idx) {
+                    continue;
+                }
+                let id = layout.index(loc, idx);
+                let phi = self.phi[id];
+                if phi != 0.0 {
+                    let scale = if phi > 1.0 { 1.0 / phi } else { 1.0 };
+                    let slot = self.mark[id] as usize - 1;
+                    let u = vel[ax][id];
+                    self.touched[ax][slot].u_new = u * (1.0 - phi.min(1.0)) + self.acc[id] * scale;
+                    self.phi[id] = 0.0;
+                    self.acc[id] = 0.0;
+                }
+            }
+            let mut h = 0.0;
+            let mut st = 0.0;
+            let mut defect = 0.0;
+            for t in &self.touched[ax] {
+                self.mark[t.id] = 0;
+                let rho_new = face_density(g, layout, rho, ax, t.idx);
+                let m_new = rho_new * t.u_new;
+                let f = (m_new - t.m_old) / dt_s;
+                h += f * dt_s;
+                defect += rho_new * vel[ax][t.id] - t.m_old;
+                match self.mode {
+                    Handover::Overwrite => {
+                        vel[ax][t.id] = t.u_new;
+                        st += m_new - t.m_old;
+                    }
+                    Handover::Source => {
+                        force[ax][t.id] = f;
+                        st += rho_new * vel[ax][t.id] - t.m_old;
+                        self.prev_touched[ax].push(t.id);
+                    }
+                }
+            }
+            rep.momentum_kg_m_s[ax] = h * vol;
+            rep.state_change_kg_m_s[ax] = st * vol;
+            rep.source_defect[ax] = defect * vol;
+            rep.faces_touched += self.touched[ax].len();
+        }
+        rep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::occupancy::{self, Body, OccupancyParams};
+
+    fn setup(periodic: bool) -> (GridSpec, DenseLayout) {
+        let g = GridSpec { n: [12, 12, 12], spacing_m: 0.01, origin_m: [0.0; 3], periodic: [periodic; 3] };
+        (g.clone(), DenseLayout(g))
+    }
+
+    fn occ_of(g: &GridSpec, x: [f64; 3], r: f64) -> Occupancy {
+        let mut o = Occupancy::default();
+        occupancy::compute(g, &OccupancyParams::default(), &[x], &[Body::Sphere { radius_m: r }], &mut o);
+        o
+    }
+
+    #[test]
+    fn uniform_acceleration_gives_mass_times_acceleration_and_no_torque() {
+        let (g, l) = setup(true);
+        let x = [0.061, 0.058, 0.0603];
+        let r = 0.025;
+        let occ = occ_of(&g, x, r);
+        let a = [vec![1.5; l.len()], vec![-2.0; l.len()], vec![0.25; l.len()]];
+        let rho = vec![1000.0; l.len()];
+        let pv = ParticleView { position_m: &x, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &[1200.0] };
+        let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
+        hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
+        let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        for (c, acc) in [1.5, -2.0, 0.25].iter().enumerate() {
+            assert!((f[c] - m * acc).abs() < 1e-7 * m, "component {c}: {} vs {}", f[c], m * acc);
+        }
+        // The torque of a uniform field is a × (first moment of φ about the centre), with r
+        // taken at control-volume centres: zero only to O(Δ²) (measured 1.4e-4 m|a|r at
+        // D/Δ = 5).
+        for c in 0..3 {
+            assert!(t[c].abs() < 1e-3 * m * 2.0 * r, "torque {c}: {}", t[c]);
+        }
+    }
+
+    /// Relative error of eq. 6 for a rigid angular acceleration field about the centre.
+    fn rotation_torque_error(n: usize, h: f64) -> f64 {
+        let g = GridSpec { n: [n; 3], spacing_m: h, origin_m: [0.0; 3], periodic: [true; 3] };
+        let l = DenseLayout(g.clone());
+        let x = [0.0605, 0.0598, 0.0601];
+        let rad = 0.03;
+        let occ = occ_of(&g, x, rad);
+        let alpha = [0.3, -0.7, 1.1];
+        let mut a = [vec![0.0; l.len()], vec![0.0; l.len()], vec![0.0; l.len()]];
+        for ax in 0..3 {
+            let loc = Location::Face(ax);
+            let d = g.dims(loc);
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        let r = g.min_image(sub(g.position(loc, [i, j, k]), x));
+                        let c = [alpha[1] * r[2] - alpha[2] * r[1], alpha[2] * r[0] - alpha[0] * r[2], alpha[0] * r[1] - alpha[1] * r[0]];
+                        a[ax][l.index(loc, [i, j, k])] = c[ax];
+                    }
+                }
+            }
+        }
+        let rho = vec![1000.0; l.len()];
+        let pv = ParticleView { position_m: &x, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &[1000.0] };
+        let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
+        hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
+        let m = 1000.0 * 4.0 / 3.0 * std::f64::consts::PI * rad.powi(3);
+        let inertia = 0.4 * m * rad * rad;
+        let mut worst = 0.0f64;
+        for c in 0..3 {
+            worst = worst.max((t[c] - inertia * alpha[c]).abs() / (inertia * alpha[c].abs()));
+        }
+        worst
+    }
+
+    #[test]
+    fn rigid_rotation_field_gives_the_sphere_moment_of_inertia() {
+        // Dũ/Dt = α × r about the centre: eq. 6 must return I α, I = 2/5 m r². Eq. 6 takes r at
+        // the control-volume centre, so cut cells weigh r² slightly wrong: the error falls with
+        // the grid (measured 4.4 % at D/Δ = 6).
+        let e6 = rotation_torque_error(12, 0.01);
+        let e12 = rotation_torque_error(24, 0.005);
+        assert!(e6 < 0.06 && e12 < 0.025, "D/Δ 6: {e6}, D/Δ 12: {e12}");
+        assert!(e12 < 0.6 * e6, "no convergence: {e6} -> {e12}");
+    }
+
+    #[test]
+    fn divisor_rho_bar_splits_cell_momentum_exactly() {
+        // A cut cell with φ of a particle ρ_p and 1−φ of fluid ρ; Dũ/Dt = a and F arbitrary.
+        // The cell's momentum change without the interaction force is (ρ̄a − F)Δ³. The particle
+        // share by eq. 5 plus the fluid share (ρ(1−φ) a − ρ(1−φ)/ρ̄ F) must add up to it.
+        let (rho_f, rho_p, phi, a, f) = (1000.0f64, 2650.0f64, 0.37f64, -3.2f64, 5.0e3f64);
+        let rho_bar = rho_f * (1.0 - phi) + rho_p * phi;
+        let whole = rho_bar * a - f;
+        let fluid_share = rho_f * (1.0 - phi) * (a - f / rho_bar);
+        let with_rho_bar = rho_p * phi * (a - f / rho_bar);
+        let with_rho = rho_p * phi * (a - f / rho_f);
+        assert!((with_rho_bar + fluid_share - whole).abs() < 1e-9 * whole.abs());
+        // The fluid-density divisor misses (ρ_p φ)(1/ρ − 1/ρ̄)F: here 67 % of |F|.
+        let defect = (with_rho + fluid_share - whole).abs();
+        assert!(defect > 0.1 * f.abs(), "defect {defect}");
+    }
+
+    #[test]
+    fn overwrite_update_changes_momentum_by_exactly_the_handover() {
+        let (g, l) = setup(false);
+        let n = l.len();
+        let x0 = [0.06, 0.061, 0.059];
+        let x1 = [0.0605, 0.0598, 0.0593];
+        let r = 0.02;
+        let dens = [1500.0];
+        let mut ex = Exchange::new(g.clone(), 1000.0, Handover::Overwrite, n);
+        let mut rho = vec![1000.0; n];
+        let o0 = occ_of(&g, x0, r);
+        let pv0 = ParticleView { position_m: &x0, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &dens };
+        ex.set_density(&l, &o0, &pv0, &mut rho);
+        // A non-trivial velocity field.
+        let mut vel: [Vec<f64>; 3] = std::array::from_fn(|a| (0..n).map(|i| ((i * (a + 3)) % 17) as f64 * 1e-3 - 0.008).collect());
+        for ax in 0..3 {
+            let loc = Location::Face(ax);
+            let d = g.dims(loc);
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        if is_wall_face(&g, ax, [i, j, k]) {
+                            vel[ax][l.index(loc, [i, j, k])] = 0.0;
+                        }
+                    }
+                }
+            }
+        }
+        let mut force: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+        let before = mixture_momentum(&g, &l, &rho, [&vel[0], &vel[1], &vel[2]]);
+        let o1 = occ_of(&g, x1, r);
+        let pv1 = ParticleView { position_m: &x1, velocity_m_s: &[0.01, -0.02, 0.005], omega_rad_s: &[1.0, 2.0, -3.0], density_kg_m3: &dens };
+        let [v0, v1, v2] = &mut vel;
+        let [f0, f1, f2] = &mut force;
+        let rep = ex.update(&l, &o1, &pv1, &mut rho, [v0, v1, v2], [f0, f1, f2], 1e-3);
+        let after = mixture_momentum(&g, &l, &rho, [&vel[0], &vel[1], &vel[2]]);
+        let scale = 1000.0 * 0.12f64.powi(3) * 0.01;
+        for ax in 0..3 {
+            let d = after[ax] - before[ax];
+            assert!((d - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale, "axis {ax}: {d} vs {}", rep.momentum_kg_m_s[ax]);
+            assert!((rep.state_change_kg_m_s[ax] - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale);
+            assert!(rep.source_defect[ax].abs() > 1e-9 * scale, "the particle moved: defect expected");
+        }
+        // Fully covered faces now move rigidly.
+        let s = o1.get(Location::Face(1));
+        for e in 0..s.len() {
+            if s.fraction[e] == 1.0 {
+                let idx = g.unlinear(Location::Face(1), s.cell[e] as usize);
+                let rr = g.min_image(sub(g.position(Location::Face(1), idx), x1));
+                let want = -0.02 + (-3.0) * rr[0] - 1.0 * rr[2];
+                assert!((vel[1][l.index(Location::Face(1), idx)] - want).abs() < 1e-15);
+            }
+        }
+        // ρ̄ inside is ρ_p and outside ρ again.
+        let c = l.index(Location::Centre, [6, 6, 6]);
+        assert_eq!(rho[c], 1500.0);
+        assert_eq!(rho[l.index(Location::Centre, [0, 0, 0])], 1000.0);
+    }
+}

@@ -1,0 +1,21 @@
+//! MCAP recording of the coupling messages: writer, recorder thread, policies, reader.
+//!
+//! - [`LogWriter`]: the MCAP file (schema encoding `jsonschema`, message encoding `json`, zstd
+//!   chunks flushed by size, step count and wall time; the scene attached; run metadata).
+//! - [`Recorder`]: a thread that encodes and writes what the coupling threads send it, under a
+//!   [`RecordPolicy`] (all, exchange only, every N steps, flight recorder of the last K steps).
+//! - [`read_log`]: a linear reader that also reads logs without a summary section and logs cut
+//!   off by a killed writer, and says where the cut is.
+
+pub mod policy;
+pub mod reader;
+pub mod recorder;
+pub mod writer;
+
+pub use policy::{FlightRing, RecordPolicy};
+pub use reader::{
+    DecodedMessage, LogAttachment, LogChannel, LogEvent, LogSchema, ReadOutcome, Truncation,
+    read_log, read_messages,
+};
+pub use recorder::{Record, Recorder, RecorderOptions, RecorderReport, RecorderSender};
+pub use writer::{LogHeader, LogOptions, LogWriter, WriterStats};

@@ -1,0 +1,320 @@
+//! The recorder thread: the coupling threads send messages, it encodes and writes them.
+//!
+//! Senders pay for a policy check and a channel send (bounded queue, so a slow disk slows the
+//! run instead of growing memory without limit; the time senders spend blocked is measured).
+//! Encoding, compression and I/O run on the recorder thread. An I/O error (disk full, …) stops
+//! the writing, is reported by every later [`RecorderSender::record`] and by
+//! [`Recorder::finish`], and never panics.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use serde::{Deserialize, Serialize};
+
+use super::policy::{FlightRing, RecordPolicy};
+use super::writer::{LogHeader, LogOptions, LogWriter, WriterStats};
+use crate::CouplerError;
+use crate::schema::foxglove::seconds_to_ns;
+use crate::schema::{Channel, Message};
+
+/// Settings of a recorder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecorderOptions {
+    /// What to write. Default [`RecordPolicy::Exchange`].
+    pub policy: RecordPolicy,
+    /// Chunking and flushing of the file.
+    pub log: LogOptions,
+    /// Messages that may wait in the queue before senders block. Default 256.
+    pub queue_capacity: usize,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        Self { policy: RecordPolicy::default(), log: LogOptions::default(), queue_capacity: 256 }
+    }
+}
+
+/// What the recorder did, for `summary.json` and benchmarks.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RecorderReport {
+    /// The log file.
+    pub path: String,
+    /// The policy, as text (`all`, `every:10`, …).
+    pub policy: String,
+    /// Messages handed to the recorder (after the policy check on the sending side).
+    pub received: u64,
+    /// Messages the policy left out (never sent to the recorder thread).
+    pub filtered: u64,
+    /// Flight recorder: messages that fell out of the window unwritten.
+    pub flight_evicted: u64,
+    /// Messages dropped after a write error.
+    pub dropped_after_error: u64,
+    /// Wall time the recorder thread spent encoding JSON, s.
+    pub encode_s: f64,
+    /// Wall time senders spent blocked on a full queue, s.
+    pub send_blocked_s: f64,
+    /// The writer's counts (messages, bytes, file size, flushes, write time).
+    pub writer: WriterStats,
+}
+
+/// One message for the log, with its coupling step and simulated time.
+#[derive(Debug, Clone)]
+pub struct Record {
+    /// Coupling step the message belongs to.
+    pub step: u64,
+    /// Simulated time, s (the MCAP log time).
+    pub t_s: f64,
+    /// The message.
+    pub message: Message,
+}
+
+enum Command {
+    Record(Record),
+    Flush,
+    Finish,
+}
+
+#[derive(Default)]
+struct Shared {
+    blocked_ns: AtomicU64,
+    filtered: AtomicU64,
+    failed: Mutex<Option<String>>,
+}
+
+impl Shared {
+    fn failure(&self) -> Option<String> {
+        self.failed.lock().map(|g| g.clone()).unwrap_or_else(|p| p.into_inner().clone())
+    }
+    fn fail(&self, detail: String) {
+        let mut g = self.failed.lock().unwrap_or_else(|p| p.into_inner());
+        if g.is_none() {
+            *g = Some(detail);
+        }
+    }
+}
+
+/// A cloneable handle the coupling threads use to send messages to the recorder.
+#[derive(Clone)]
+pub struct RecorderSender {
+    tx: Sender<Command>,
+    policy: RecordPolicy,
+    shared: Arc<Shared>,
+    path: Arc<PathBuf>,
+}
+
+impl RecorderSender {
+    /// Whether the policy records a message on `channel` for `step` (lets a caller skip
+    /// building or cloning a message that would be dropped).
+    pub fn wants(&self, channel: Channel, step: u64) -> bool {
+        self.policy.admits(channel, step)
+    }
+
+    /// Sends a message for the log. Returns an error once the recorder has failed (the run may
+    /// go on unrecorded or stop: the caller decides).
+    pub fn record(&self, step: u64, t_s: f64, message: impl Into<Message>) -> Result<(), CouplerError> {
+        let message = message.into();
+        if !self.policy.admits(message.channel(), step) {
+            self.shared.filtered.fetch_add(1, Ordering::Relaxed);
+            return Ok(());
+        }
+        if let Some(detail) = self.shared.failure() {
+            return Err(CouplerError::Record { path: self.path.display().to_string(), detail });
+        }
+        let cmd = Command::Record(Record { step, t_s, message });
+        match self.tx.try_send(cmd) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(cmd)) => {
+                let t0 = Instant::now();
+                let r = self.tx.send(cmd);
+                self.shared.blocked_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                r.map_err(|_| self.stopped())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(self.stopped()),
+        }
+    }
+
+    fn stopped(&self) -> CouplerError {
+        let detail = self
+            .shared
+            .failure()
+            .unwrap_or_else(|| "the recorder thread has stopped".to_string());
+        CouplerError::Record { path: self.path.display().to_string(), detail }
+    }
+}
+
+/// The recorder: owns the recorder thread; dropping it without [`Recorder::finish`] still
+/// finishes the log.
+pub struct Recorder {
+    sender: RecorderSender,
+    join: Option<JoinHandle<Result<RecorderReport, CouplerError>>>,
+}
+
+impl Recorder {
+    /// Creates the log at `path` (errors about the path come back here, synchronously), writes
+    /// the header and starts the recorder thread.
+    pub fn start(
+        path: &Path,
+        options: RecorderOptions,
+        header: &LogHeader,
+    ) -> Result<Recorder, CouplerError> {
+        options.policy.validate()?;
+        let writer = LogWriter::create(path, options.log.clone(), header)?;
+        let (tx, rx) = crossbeam_channel::bounded(options.queue_capacity.max(1));
+        let shared = Arc::new(Shared::default());
+        let thread_shared = shared.clone();
+        let policy = options.policy;
+        let join = std::thread::Builder::new()
+            .name("cosim-recorder".to_string())
+            .spawn(move || run(writer, rx, policy, thread_shared))
+            .map_err(|e| CouplerError::Record {
+                path: path.display().to_string(),
+                detail: format!("cannot start the recorder thread: {e}"),
+            })?;
+        Ok(Recorder {
+            sender: RecorderSender { tx, policy, shared, path: Arc::new(path.to_path_buf()) },
+            join: Some(join),
+        })
+    }
+
+    /// A handle for a coupling thread.
+    pub fn sender(&self) -> RecorderSender {
+        self.sender.clone()
+    }
+
+    /// Sends a message for the log (see [`RecorderSender::record`]).
+    pub fn record(&self, step: u64, t_s: f64, message: impl Into<Message>) -> Result<(), CouplerError> {
+        self.sender.record(step, t_s, message)
+    }
+
+    /// Asks the recorder to close its chunk and flush the file now.
+    pub fn flush(&self) -> Result<(), CouplerError> {
+        self.sender.tx.send(Command::Flush).map_err(|_| self.sender.stopped())
+    }
+
+    /// Writes what is pending (the flight recorder's window too), the summary and the footer,
+    /// and returns what was recorded. A write error during the run is returned here.
+    pub fn finish(mut self) -> Result<RecorderReport, CouplerError> {
+        self.finish_in_place()
+    }
+
+    fn finish_in_place(&mut self) -> Result<RecorderReport, CouplerError> {
+        let Some(join) = self.join.take() else {
+            return Err(self.sender.stopped());
+        };
+        // A send error means the thread is already gone; join reports why.
+        let _ = self.sender.tx.send(Command::Finish);
+        let mut report = match join.join() {
+            Ok(r) => r?,
+            Err(_) => {
+                return Err(CouplerError::Record {
+                    path: self.sender.path.display().to_string(),
+                    detail: "the recorder thread panicked".to_string(),
+                });
+            }
+        };
+        report.filtered = self.sender.shared.filtered.load(Ordering::Relaxed);
+        report.send_blocked_s = self.sender.shared.blocked_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        Ok(report)
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.join.is_some() {
+            let _ = self.finish_in_place();
+        }
+    }
+}
+
+/// The recorder thread's loop.
+fn run(
+    mut writer: LogWriter,
+    rx: Receiver<Command>,
+    policy: RecordPolicy,
+    shared: Arc<Shared>,
+) -> Result<RecorderReport, CouplerError> {
+    let mut report = RecorderReport {
+        path: writer.path().display().to_string(),
+        policy: policy.to_string(),
+        ..RecorderReport::default()
+    };
+    let mut ring = match policy {
+        RecordPolicy::Flight(k) => Some(FlightRing::new(k)),
+        _ => None,
+    };
+    let mut failed: Option<CouplerError> = None;
+    // Ends on Finish or when every sender is gone.
+    while let Ok(cmd) = rx.recv() {
+        let r = match cmd {
+            Command::Finish => break,
+            Command::Flush => {
+                if failed.is_none() {
+                    writer.flush()
+                } else {
+                    Ok(())
+                }
+            }
+            Command::Record(rec) => {
+                report.received += 1;
+                if failed.is_some() {
+                    report.dropped_after_error += 1;
+                    Ok(())
+                } else {
+                    handle(&mut writer, ring.as_mut(), rec, &mut report)
+                }
+            }
+        };
+        if let Err(e) = r {
+            if failed.is_none() {
+                shared.fail(e.to_string());
+                failed = Some(e);
+            }
+        }
+    }
+    if failed.is_none() {
+        if let Some(ring) = ring.as_mut() {
+            if let Err(e) = drain(&mut writer, ring) {
+                failed = Some(e);
+            }
+            report.flight_evicted = ring.evicted();
+        }
+    }
+    let finished = writer.finish();
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    report.writer = finished?;
+    report.encode_s += report.writer.encode_s;
+    Ok(report)
+}
+
+fn handle(
+    writer: &mut LogWriter,
+    ring: Option<&mut FlightRing>,
+    rec: Record,
+    report: &mut RecorderReport,
+) -> Result<(), CouplerError> {
+    match ring {
+        None => writer.write(rec.step, rec.t_s, &rec.message),
+        Some(ring) => {
+            let channel = rec.message.channel();
+            let t0 = Instant::now();
+            ring.push(channel, rec.step, seconds_to_ns(rec.t_s), |buf| rec.message.encode_json(buf))?;
+            report.encode_s += t0.elapsed().as_secs_f64();
+            if channel == Channel::Fault {
+                drain(writer, ring)?;
+                writer.flush()?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn drain(writer: &mut LogWriter, ring: &mut FlightRing) -> Result<(), CouplerError> {
+    ring.drain(|m| writer.write_encoded(m.channel, m.step, m.log_time_ns, &m.json))
+}

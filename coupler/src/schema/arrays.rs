@@ -1,0 +1,190 @@
+//! Bulk numeric arrays that travel as base64 of little-endian bytes (bit-exact, cheap to encode).
+//!
+//! `F64Array`, `U32Array`, `U64Array` and `Bytes` wrap a `Vec` and serialise as one base64 string (standard
+//! alphabet, with padding) of the values' little-endian bytes. Their JSON Schema is
+//! `{"type": "string", "contentEncoding": "base64", "x-element-type": "f64", "description":
+//! "… little-endian f64 …"}`, which every MCAP tool and Foxglove understands. Encoding goes through a per-thread scratch buffer,
+//! so serialising a message allocates nothing once the buffers have grown.
+
+use std::borrow::Cow;
+use std::cell::RefCell;
+use std::fmt;
+
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD;
+use schemars::{JsonSchema, Schema, SchemaGenerator, json_schema};
+use serde::de::{self, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+thread_local! {
+    /// Raw little-endian bytes of the array being encoded or decoded.
+    static BYTES: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
+    /// The base64 text of the array being encoded.
+    static TEXT: RefCell<String> = const { RefCell::new(String::new()) };
+}
+
+/// Element types that can travel in a base64 array.
+pub trait LeElement: Copy + Sized {
+    /// Size of one element in bytes.
+    const SIZE: usize;
+    /// Name used in schema descriptions and errors ("f64", "u32", "u64").
+    const NAME: &'static str;
+    /// Appends the little-endian bytes of `self` to `out`.
+    fn put_le(self, out: &mut Vec<u8>);
+    /// Reads one element from exactly `SIZE` little-endian bytes.
+    fn get_le(bytes: &[u8]) -> Self;
+}
+
+macro_rules! le_element {
+    ($t:ty, $n:expr, $name:expr) => {
+        impl LeElement for $t {
+            const SIZE: usize = $n;
+            const NAME: &'static str = $name;
+            #[inline]
+            fn put_le(self, out: &mut Vec<u8>) {
+                out.extend_from_slice(&self.to_le_bytes());
+            }
+            #[inline]
+            fn get_le(bytes: &[u8]) -> Self {
+                let mut b = [0u8; $n];
+                b.copy_from_slice(bytes);
+                <$t>::from_le_bytes(b)
+            }
+        }
+    };
+}
+le_element!(f64, 8, "f64");
+le_element!(u8, 1, "u8");
+le_element!(u32, 4, "u32");
+le_element!(u64, 8, "u64");
+
+/// Encodes `values` as base64 of their little-endian bytes and hands the text to `f`.
+fn with_base64<T: LeElement, R>(values: &[T], f: impl FnOnce(&str) -> R) -> R {
+    BYTES.with(|bytes| {
+        TEXT.with(|text| {
+            let mut bytes = bytes.borrow_mut();
+            let mut text = text.borrow_mut();
+            bytes.clear();
+            bytes.reserve(values.len() * T::SIZE);
+            for &v in values {
+                v.put_le(&mut bytes);
+            }
+            text.clear();
+            STANDARD.encode_string(&*bytes, &mut text);
+            f(&text)
+        })
+    })
+}
+
+/// Decodes base64 text of little-endian `T` values into `out` (cleared first).
+pub fn decode_base64_into<T: LeElement>(text: &str, out: &mut Vec<T>) -> Result<(), String> {
+    BYTES.with(|bytes| {
+        let mut bytes = bytes.borrow_mut();
+        bytes.clear();
+        STANDARD
+            .decode_vec(text.as_bytes(), &mut bytes)
+            .map_err(|e| format!("invalid base64 for a {} array: {e}", T::NAME))?;
+        if bytes.len() % T::SIZE != 0 {
+            return Err(format!(
+                "{} bytes is not a whole number of {} values ({} bytes each)",
+                bytes.len(),
+                T::NAME,
+                T::SIZE
+            ));
+        }
+        out.clear();
+        out.reserve(bytes.len() / T::SIZE);
+        out.extend(bytes.chunks_exact(T::SIZE).map(T::get_le));
+        Ok(())
+    })
+}
+
+/// Encodes `values` as a new base64 string (little-endian bytes).
+pub fn encode_base64<T: LeElement>(values: &[T]) -> String {
+    with_base64(values, str::to_owned)
+}
+
+macro_rules! le_array {
+    ($name:ident, $t:ty, $doc:expr) => {
+        #[doc = $doc]
+        #[derive(Debug, Clone, Default, PartialEq)]
+        pub struct $name(pub Vec<$t>);
+
+        impl $name {
+            /// Number of elements.
+            pub fn len(&self) -> usize {
+                self.0.len()
+            }
+            /// Whether the array has no elements.
+            pub fn is_empty(&self) -> bool {
+                self.0.is_empty()
+            }
+            /// The elements as a slice.
+            pub fn as_slice(&self) -> &[$t] {
+                &self.0
+            }
+        }
+
+        impl From<Vec<$t>> for $name {
+            fn from(v: Vec<$t>) -> Self {
+                Self(v)
+            }
+        }
+
+        impl std::ops::Deref for $name {
+            type Target = [$t];
+            fn deref(&self) -> &[$t] {
+                &self.0
+            }
+        }
+
+        impl Serialize for $name {
+            fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+                with_base64(&self.0, |text| serializer.serialize_str(text))
+            }
+        }
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                struct V;
+                impl<'de> Visitor<'de> for V {
+                    type Value = $name;
+                    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                        write!(f, "a base64 string of little-endian {} values", <$t>::NAME)
+                    }
+                    fn visit_str<E: de::Error>(self, text: &str) -> Result<$name, E> {
+                        let mut out = Vec::new();
+                        decode_base64_into::<$t>(text, &mut out).map_err(E::custom)?;
+                        Ok($name(out))
+                    }
+                }
+                deserializer.deserialize_str(V)
+            }
+        }
+
+        impl JsonSchema for $name {
+            fn inline_schema() -> bool {
+                true
+            }
+            fn schema_name() -> Cow<'static, str> {
+                Cow::Borrowed(stringify!($name))
+            }
+            fn json_schema(_generator: &mut SchemaGenerator) -> Schema {
+                json_schema!({
+                    "type": "string",
+                    "contentEncoding": "base64",
+                    "x-element-type": <$t>::NAME,
+                    "description": concat!(
+                        "base64 (standard alphabet, padded) of the little-endian bytes of ",
+                        $doc
+                    ),
+                })
+            }
+        }
+    };
+}
+
+le_array!(F64Array, f64, "an array of IEEE-754 binary64 (f64) values, 8 bytes each.");
+le_array!(U32Array, u32, "an array of unsigned 32-bit integers (u32), 4 bytes each.");
+le_array!(U64Array, u64, "an array of unsigned 64-bit integers (u64), 8 bytes each.");
+le_array!(Bytes, u8, "a plain byte buffer (u8), 1 byte each.");

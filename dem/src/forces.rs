@@ -1,0 +1,202 @@
+//! Contact force kernels: ball–ball fast path, convex pairs through parry3d, plane walls.
+
+use nalgebra::Vector3;
+use parry3d_f64::query;
+use parry3d_f64::shape::{Ball, Shape};
+
+use crate::contact::ContactLaw;
+use crate::convert::{from_glam, pose};
+use crate::neighbor::PairForce;
+use crate::particles::{Quat, Vec3};
+
+/// One body's kinematic state as seen by a kernel.
+#[derive(Clone, Copy)]
+pub(crate) struct Body<'a> {
+    pub x: Vec3,
+    pub v: Vec3,
+    pub w: Vec3,
+    pub q: Quat,
+    pub r: f64,
+    pub m: f64,
+    pub shape: Option<&'a dyn Shape>,
+}
+
+/// Normal + tangential (Cundall–Strack) force on the second body, given the contact normal
+/// `n` (from first to second), overlap `delta`, relative velocity of the second body's contact
+/// point w.r.t. the first's `vrel`, the tangential history `xi` (updated), and the time step
+/// used to integrate the history. Returns (force on second body, |normal force|).
+///
+/// `dt_band` > 0 switches on the onset/release quadrature of the linear dashpot: the dashpot
+/// force jumps at δ = 0, and the kick applies the force sampled at t_n over [t_n − Δt/2,
+/// t_n + Δt/2]; scaling it by the fraction φ = clamp(½ + δ/(|v_n|Δt), 0, 1) of that interval
+/// spent in contact (linear δ(t)) makes the impulse error second order instead of first.
+#[inline(always)]
+fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64, r_eff: f64, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> (Vec3, f64) {
+    let c = law.coeffs(delta, m_eff, r_eff);
+    let vn = vrel.dot(&n);
+    let phi = if dt_band > 0.0 && law.is_linear() { (0.5 + delta / (vn.abs() * dt_band)).min(1.0) } else { 1.0 };
+    let fn_mag = c.k_n * delta - c.c_n * vn * phi;
+    let vt = vrel - n * vn;
+    // Rotate the history into the current tangent plane, keeping its length.
+    let x_old2 = xi.norm_squared();
+    let mut x = *xi - n * xi.dot(&n);
+    if x_old2 > 0.0 {
+        let x_new2 = x.norm_squared();
+        if x_new2 > 0.0 {
+            x *= (x_old2 / x_new2).sqrt();
+        }
+    }
+    x += vt * dt_hist;
+    let mut ft = -x * c.k_t;
+    let ft_el2 = ft.norm_squared();
+    let limit = law.friction * fn_mag.abs();
+    if ft_el2 > limit * limit {
+        // Sliding: the spring is cut back to the Coulomb limit (no tangential damping).
+        let s = limit / ft_el2.sqrt();
+        ft *= s;
+        x *= s;
+    } else {
+        ft -= vt * c.c_t;
+    }
+    *xi = x;
+    (n * fn_mag + ft, fn_mag.abs())
+}
+
+/// Rolling-resistance torque on the first body (the second gets the negative).
+#[inline(always)]
+fn rolling_torque(law: &ContactLaw, wa: &Vec3, wb: &Vec3, r_eff: f64, fn_abs: f64) -> Vec3 {
+    if law.rolling_friction <= 0.0 {
+        return Vec3::zeros();
+    }
+    let wr = wa - wb;
+    let m = wr.norm();
+    if m > 1e-12 {
+        -wr * (law.rolling_friction * r_eff * fn_abs / m)
+    } else {
+        Vec3::zeros()
+    }
+}
+
+/// Dashpot force of a pair just outside contact (|gap| < |v_n|Δt/2), the other half of the
+/// onset/release quadrature (see `cundall_strack`). `n` from first to second, `vn` normal
+/// relative velocity, `gap` > 0.
+#[inline(always)]
+fn release_band(law: &ContactLaw, n: Vec3, gap: f64, vn: f64, m_eff: f64, r_eff: f64, dt_band: f64) -> Option<Vec3> {
+    if dt_band <= 0.0 || !law.is_linear() || gap >= 0.5 * vn.abs() * dt_band {
+        return None;
+    }
+    let c = law.coeffs(0.0, m_eff, r_eff);
+    let phi = 0.5 - gap / (vn.abs() * dt_band);
+    Some(n * (-c.c_n * vn * phi))
+}
+
+/// Ball–ball contact; `d` = x_b − x_a (minimum image).
+#[inline(always)]
+pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> PairForce {
+    let rs = a.r + b.r;
+    let r2 = d.norm_squared();
+    if r2 >= rs * rs {
+        *xi = Vec3::zeros();
+        if dt_band > 0.0 {
+            let dist = r2.sqrt();
+            let n = d / dist;
+            let vn = (b.v - a.v).dot(&n);
+            let m_eff = a.m * b.m / (a.m + b.m);
+            if let Some(f) = release_band(law, n, dist - rs, vn, m_eff, a.r * b.r / rs, dt_band) {
+                return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
+            }
+        }
+        return PairForce::default();
+    }
+    let dist = r2.sqrt();
+    let n = d / dist;
+    let delta = rs - dist;
+    let la = a.r - 0.5 * delta;
+    let lb = b.r - 0.5 * delta;
+    let vrel = (b.v - a.v) - (b.w * lb + a.w * la).cross(&n);
+    let m_eff = a.m * b.m / (a.m + b.m);
+    let r_eff = a.r * b.r / rs;
+    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, dt_band);
+    let nf = n.cross(&f);
+    let tr = rolling_torque(law, &a.w, &b.w, r_eff, fn_abs);
+    PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr }
+}
+
+/// Contact of two bodies of which at least one is convex (parry3d query); `d` = x_b − x_a.
+pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> PairForce {
+    let rs = a.r + b.r;
+    if d.norm_squared() >= rs * rs {
+        *xi = Vec3::zeros();
+        return PairForce::default();
+    }
+    let ball_a = Ball::new(a.r);
+    let ball_b = Ball::new(b.r);
+    let ga: &dyn Shape = a.shape.unwrap_or(&ball_a);
+    let gb: &dyn Shape = b.shape.unwrap_or(&ball_b);
+    let pa = pose(&Vector3::zeros(), &a.q);
+    let pb = pose(&d, &b.q);
+    let c = match query::contact(&pa, ga, &pb, gb, 0.0) {
+        Ok(Some(c)) if c.dist < 0.0 => c,
+        _ => {
+            *xi = Vec3::zeros();
+            return PairForce::default();
+        }
+    };
+    let n = from_glam(c.normal1);
+    let delta = -c.dist;
+    let cp = 0.5 * (from_glam(c.point1) + from_glam(c.point2));
+    let ra = cp;
+    let rb = cp - d;
+    let vrel = (b.v + b.w.cross(&rb)) - (a.v + a.w.cross(&ra));
+    let m_eff = a.m * b.m / (a.m + b.m);
+    let r_eff = a.r * b.r / rs;
+    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, dt_band);
+    let tr = rolling_torque(law, &a.w, &b.w, r_eff, fn_abs);
+    PairForce { f, ta: ra.cross(&(-f)) + tr, tb: rb.cross(&f) - tr }
+}
+
+/// Force and torque on a body from a plane wall (point `p0`, inward unit normal `nw`).
+/// Convex bodies touch at their deepest vertex.
+#[inline(always)]
+pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: Option<&[Vec3]>, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> (Vec3, Vec3) {
+    let s = (a.x - p0).dot(nw);
+    if s >= a.r {
+        *xi = Vec3::zeros();
+        if vertices.is_none() && dt_band > 0.0 {
+            if let Some(f) = release_band(law, *nw, s - a.r, a.v.dot(nw), a.m, a.r, dt_band) {
+                return (f, Vec3::zeros());
+            }
+        }
+        return (Vec3::zeros(), Vec3::zeros());
+    }
+    let (delta, lever) = match vertices {
+        None => {
+            let delta = a.r - s;
+            (delta, -nw * (a.r - 0.5 * delta))
+        }
+        Some(vs) => {
+            let mut best = f64::INFINITY;
+            let mut arm = Vec3::zeros();
+            for v in vs {
+                let w = a.q * v;
+                let h = s + w.dot(nw);
+                if h < best {
+                    best = h;
+                    arm = w;
+                }
+            }
+            if best >= 0.0 {
+                *xi = Vec3::zeros();
+                return (Vec3::zeros(), Vec3::zeros());
+            }
+            let delta = -best;
+            (delta, arm + nw * (0.5 * delta))
+        }
+    };
+    // The wall is the first body (static, infinite mass); the particle is the second, so the
+    // normal from wall to particle is +nw.
+    let vrel = a.v + a.w.cross(&lever);
+    let (f, _) = cundall_strack(law, *nw, delta, vrel, a.m, a.r, xi, dt_hist, dt_band);
+    let t = lever.cross(&f);
+    (f, t)
+}

@@ -1,0 +1,386 @@
+//! Broad phase: a deterministic cell list building a Verlet pair list with a skin, rebuilt on
+//! displacement, with the tangential contact history carried across rebuilds.
+
+use rayon::prelude::*;
+
+use crate::DemError;
+use crate::particles::{Particles, Vec3};
+use crate::world::World;
+
+/// Forces of one pair: force on the second particle (the first gets −f) and the two torques.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PairForce {
+    /// Force on particle `b`, N (particle `a` receives −f).
+    pub f: Vec3,
+    /// Torque on particle `a`, N m.
+    pub ta: Vec3,
+    /// Torque on particle `b`, N m.
+    pub tb: Vec3,
+}
+
+/// Neighbour list, contact history and last contact forces of a particle set.
+///
+/// Pairs (a, b) with a < b are sorted by (a, b); `xi` holds the tangential spring
+/// displacement of each pair (of b relative to a), `wall_xi` one per (particle, wall).
+#[derive(Debug, Clone, Default)]
+pub struct ContactState {
+    pub(crate) built: bool,
+    pub(crate) n: usize,
+    pub(crate) n_walls: usize,
+    pub(crate) skin_m: f64,
+    pub(crate) pairs: Vec<[u32; 2]>,
+    pub(crate) first_off: Vec<u32>,
+    pub(crate) xi: Vec<Vec3>,
+    pub(crate) second_off: Vec<u32>,
+    pub(crate) second_pairs: Vec<u32>,
+    pub(crate) wall_xi: Vec<Vec3>,
+    pub(crate) ref_pos: Vec<Vec3>,
+    pub(crate) force: Vec<Vec3>,
+    pub(crate) torque: Vec<Vec3>,
+    pub(crate) forces_valid: bool,
+    /// Velocities used by the dashpots: the half-step velocity plus half a kick with the
+    /// previous acceleration (a prediction of the full-step velocity), m/s.
+    pub(crate) v_pred: Vec<Vec3>,
+    /// Angular velocities used by the dashpots and rolling resistance, rad/s.
+    pub(crate) w_pred: Vec<Vec3>,
+    pub(crate) pair_out: Vec<PairForce>,
+    // Double buffers for the history merge (kept to avoid allocation).
+    pub(crate) pairs_old: Vec<[u32; 2]>,
+    pub(crate) first_off_old: Vec<u32>,
+    pub(crate) xi_old: Vec<Vec3>,
+    /// Number of neighbour-list rebuilds so far.
+    pub rebuilds: u64,
+}
+
+impl ContactState {
+    /// Forgets the neighbour list (history is kept for pairs that survive the next rebuild,
+    /// unless the particle count changed).
+    pub fn invalidate(&mut self) {
+        self.built = false;
+        self.forces_valid = false;
+    }
+
+    /// Number of pairs in the Verlet list.
+    pub fn pair_count(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// Last contact force on each particle (particle–particle plus walls), N.
+    pub fn force_n(&self) -> &[Vec3] {
+        &self.force
+    }
+
+    /// Last contact torque on each particle, N m.
+    pub fn torque_n_m(&self) -> &[Vec3] {
+        &self.torque
+    }
+
+    /// Reorders with `order[new] = old`, `new_of_old[old] = new`.
+    pub(crate) fn permute(&mut self, order: &[usize], new_of_old: &[u32]) {
+        if self.n != order.len() || self.first_off.len() != order.len() + 1 {
+            self.pairs.clear();
+            self.xi.clear();
+            self.first_off.clear();
+            self.wall_xi.clear();
+            self.built = false;
+            self.forces_valid = false;
+            return;
+        }
+        let mut list: Vec<([u32; 2], Vec3)> = self
+            .pairs
+            .iter()
+            .zip(&self.xi)
+            .map(|(&[a, b], &x)| {
+                let (na, nb) = (new_of_old[a as usize], new_of_old[b as usize]);
+                if na < nb { ([na, nb], x) } else { ([nb, na], -x) }
+            })
+            .collect();
+        list.sort_by_key(|(p, _)| *p);
+        self.pairs = list.iter().map(|(p, _)| *p).collect();
+        self.xi = list.iter().map(|(_, x)| *x).collect();
+        let n = order.len();
+        self.first_off = vec![0; n + 1];
+        for p in &self.pairs {
+            self.first_off[p[0] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            self.first_off[i + 1] += self.first_off[i];
+        }
+        let nw = self.n_walls;
+        if self.wall_xi.len() == n * nw {
+            let old = std::mem::take(&mut self.wall_xi);
+            self.wall_xi = order.iter().flat_map(|&o| old[o * nw..(o + 1) * nw].iter().copied()).collect();
+        }
+        let perm = |v: &mut Vec<Vec3>| {
+            if v.len() == n {
+                let o: Vec<Vec3> = order.iter().map(|&i| v[i]).collect();
+                *v = o;
+            }
+        };
+        perm(&mut self.force);
+        perm(&mut self.torque);
+        perm(&mut self.ref_pos);
+        perm(&mut self.v_pred);
+        perm(&mut self.w_pred);
+        // The pair list is sorted but was built for the old positions' ordering: rebuild on
+        // the next step, merging the history from the permuted list.
+        self.built = false;
+        self.forces_valid = false;
+    }
+}
+
+/// Scratch of the cell list (owned by the solver, reused between rebuilds).
+#[derive(Debug, Clone, Default)]
+pub struct CellList {
+    cell_start: Vec<u32>,
+    cell_items: Vec<u32>,
+    cell_fill: Vec<u32>,
+    cell_of: Vec<u32>,
+    nbr: Vec<u32>,
+    nbr_count: Vec<u32>,
+    stride: usize,
+}
+
+/// Per-axis cell layout.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    n: [usize; 3],
+    inv_h: [f64; 3],
+}
+
+impl CellList {
+    /// Rebuilds the Verlet list of `p` with skin `skin_m`, merging the old history.
+    pub fn rebuild(&mut self, p: &mut Particles, world: &World, skin_m: f64) -> Result<(), DemError> {
+        let n = p.len();
+        let nw = world.walls.len();
+        let ext = world.extent_m();
+        check_domain(p, world)?;
+        let r_max = p.radius_m.iter().copied().fold(0.0, f64::max);
+        let h_min = 2.0 * r_max + skin_m;
+        let mut grid = Grid { n: [1; 3], inv_h: [0.0; 3] };
+        for a in 0..3 {
+            if world.periodic[a] && ext[a] < 2.0 * h_min {
+                return Err(DemError::InvalidParameter {
+                    field: format!("world extent along periodic axis {a}"),
+                    value: format!("{}", ext[a]),
+                    allowed: format!(">= {} m (twice the largest contact range)", 2.0 * h_min),
+                    reason: "the minimum-image convention needs the box to be at least twice the contact range".into(),
+                });
+            }
+            let na = ((ext[a] / h_min).floor() as usize).clamp(1, 1 << 20);
+            grid.n[a] = na;
+            grid.inv_h[a] = na as f64 / ext[a];
+        }
+        let ncell = grid.n[0] * grid.n[1] * grid.n[2];
+        // Counting sort of particles into cells (serial, deterministic).
+        self.cell_of.resize(n, 0);
+        for i in 0..n {
+            self.cell_of[i] = cell_index(&grid, &(p.position_m[i] - world.min_m)) as u32;
+        }
+        self.cell_start.clear();
+        self.cell_start.resize(ncell + 1, 0);
+        for &c in &self.cell_of {
+            self.cell_start[c as usize + 1] += 1;
+        }
+        for c in 0..ncell {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.cell_items.resize(n, 0);
+        self.cell_fill.clear();
+        self.cell_fill.extend_from_slice(&self.cell_start[..ncell]);
+        for i in 0..n {
+            let c = self.cell_of[i] as usize;
+            self.cell_items[self.cell_fill[c] as usize] = i as u32;
+            self.cell_fill[c] += 1;
+        }
+        // Neighbour candidates with j > i, into a fixed-stride buffer (grown on overflow).
+        if self.stride == 0 {
+            self.stride = 32;
+        }
+        loop {
+            let stride = self.stride;
+            self.nbr.resize(n * stride, 0);
+            self.nbr_count.resize(n, 0);
+            let cs = &self.cell_start;
+            let ci = &self.cell_items;
+            let cof = &self.cell_of;
+            let pos = &p.position_m;
+            let rad = &p.radius_m;
+            let overflow = self
+                .nbr
+                .par_chunks_mut(stride)
+                .zip(self.nbr_count.par_iter_mut())
+                .enumerate()
+                .map(|(i, (out, cnt))| {
+                    let mut k = 0usize;
+                    let mut need = 0usize;
+                    let c = cof[i] as usize;
+                    let cx = c % grid.n[0];
+                    let cy = (c / grid.n[0]) % grid.n[1];
+                    let cz = c / (grid.n[0] * grid.n[1]);
+                    let xi = pos[i];
+                    let ri = rad[i];
+                    for oz in offsets(grid.n[2], world.periodic[2], cz) {
+                        for oy in offsets(grid.n[1], world.periodic[1], cy) {
+                            for ox in offsets(grid.n[0], world.periodic[0], cx) {
+                                let cc = ox + grid.n[0] * (oy + grid.n[1] * oz);
+                                for &j in &ci[cs[cc] as usize..cs[cc + 1] as usize] {
+                                    if j as usize <= i {
+                                        continue;
+                                    }
+                                    let d = world.min_image(pos[j as usize] - xi, &ext);
+                                    let cut = ri + rad[j as usize] + skin_m;
+                                    if d.norm_squared() < cut * cut {
+                                        if k < out.len() {
+                                            out[k] = j;
+                                        }
+                                        k += 1;
+                                        need = need.max(k);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    let kk = k.min(out.len());
+                    out[..kk].sort_unstable();
+                    *cnt = k as u32;
+                    need
+                })
+                .max()
+                .unwrap_or(0);
+            if overflow <= stride {
+                break;
+            }
+            self.stride = overflow.next_power_of_two();
+        }
+        // Swap the current list into the old buffers and compact the new one.
+        let cs = &mut p.contacts;
+        let same_n = cs.n == n && cs.first_off.len() == n + 1;
+        std::mem::swap(&mut cs.pairs, &mut cs.pairs_old);
+        std::mem::swap(&mut cs.first_off, &mut cs.first_off_old);
+        std::mem::swap(&mut cs.xi, &mut cs.xi_old);
+        cs.pairs.clear();
+        cs.first_off.clear();
+        cs.first_off.push(0);
+        cs.xi.clear();
+        for i in 0..n {
+            let cnt = self.nbr_count[i] as usize;
+            let new = &self.nbr[i * self.stride..i * self.stride + cnt];
+            // Merge history with the old (sorted) list of i.
+            let old: &[[u32; 2]] = if same_n {
+                &cs.pairs_old[cs.first_off_old[i] as usize..cs.first_off_old[i + 1] as usize]
+            } else {
+                &[]
+            };
+            let old_base = if same_n { cs.first_off_old[i] as usize } else { 0 };
+            let mut o = 0usize;
+            for &j in new {
+                while o < old.len() && old[o][1] < j {
+                    o += 1;
+                }
+                let x = if o < old.len() && old[o][1] == j { cs.xi_old[old_base + o] } else { Vec3::zeros() };
+                cs.pairs.push([i as u32, j]);
+                cs.xi.push(x);
+            }
+            cs.first_off.push(cs.pairs.len() as u32);
+        }
+        // Incidence of each particle as the second member, in pair order.
+        cs.second_off.clear();
+        cs.second_off.resize(n + 1, 0);
+        for pr in &cs.pairs {
+            cs.second_off[pr[1] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            cs.second_off[i + 1] += cs.second_off[i];
+        }
+        cs.second_pairs.resize(cs.pairs.len(), 0);
+        self.cell_of.copy_from_slice(&cs.second_off[..n]);
+        for (k, pr) in cs.pairs.iter().enumerate() {
+            let b = pr[1] as usize;
+            cs.second_pairs[self.cell_of[b] as usize] = k as u32;
+            self.cell_of[b] += 1;
+        }
+        if cs.wall_xi.len() != n * nw || !same_n || cs.n_walls != nw {
+            cs.wall_xi.clear();
+            cs.wall_xi.resize(n * nw, Vec3::zeros());
+        }
+        cs.pair_out.resize(cs.pairs.len(), PairForce::default());
+        cs.ref_pos.clear();
+        cs.ref_pos.extend_from_slice(&p.position_m);
+        cs.force.resize(n, Vec3::zeros());
+        cs.torque.resize(n, Vec3::zeros());
+        if cs.v_pred.len() != n {
+            cs.v_pred.clear();
+            cs.v_pred.extend_from_slice(&p.velocity_m_s);
+            cs.w_pred.clear();
+            cs.w_pred.extend_from_slice(&p.omega_rad_s);
+        }
+        cs.n = n;
+        cs.n_walls = nw;
+        cs.skin_m = skin_m;
+        cs.built = true;
+        cs.rebuilds += 1;
+        Ok(())
+    }
+}
+
+#[inline]
+fn cell_index(g: &Grid, rel: &Vec3) -> usize {
+    let mut c = [0usize; 3];
+    for a in 0..3 {
+        let f = (rel[a] * g.inv_h[a]).floor();
+        c[a] = if f <= 0.0 { 0 } else { (f as usize).min(g.n[a] - 1) };
+    }
+    c[0] + g.n[0] * (c[1] + g.n[1] * c[2])
+}
+
+/// Neighbouring cell coordinates along one axis, without duplicates.
+#[inline]
+fn offsets(n: usize, periodic: bool, c: usize) -> impl Iterator<Item = usize> {
+    let mut v = [usize::MAX; 3];
+    let mut k = 0;
+    if n == 1 {
+        v[0] = 0;
+    } else if n == 2 {
+        v[0] = 0;
+        v[1] = 1;
+    } else {
+        if c > 0 {
+            v[k] = c - 1;
+            k += 1;
+        } else if periodic {
+            v[k] = n - 1;
+            k += 1;
+        }
+        v[k] = c;
+        k += 1;
+        if c + 1 < n {
+            v[k] = c + 1;
+        } else if periodic {
+            v[k] = 0;
+        }
+    }
+    v.into_iter().filter(|&x| x != usize::MAX)
+}
+
+/// Fails with the first particle outside the domain along a non-periodic axis, or non-finite.
+pub(crate) fn check_domain(p: &Particles, world: &World) -> Result<(), DemError> {
+    for i in 0..p.len() {
+        let x = p.position_m[i];
+        for a in 0..3 {
+            let out = !x[a].is_finite() || (!world.periodic[a] && (x[a] < world.min_m[a] || x[a] > world.max_m[a]));
+            if out {
+                return Err(DemError::OutsideDomain {
+                    id: p.id[i],
+                    x_m: x.x,
+                    y_m: x.y,
+                    z_m: x.z,
+                    axis: a,
+                    min_m: world.min_m[a],
+                    max_m: world.max_m[a],
+                });
+            }
+        }
+    }
+    Ok(())
+}

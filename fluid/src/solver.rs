@@ -1,0 +1,658 @@
+//! The fractional-step solver: owns only scratch; advances a caller-owned [`FluidState`].
+//!
+//! One step (`FluidSolver::step`) is, per Runge–Kutta stage s (Wray's low-storage RK3, or one
+//! forward-Euler stage):
+//! 1. fill the ghost layers of u;
+//! 2. SGS (if enabled): eddy viscosity ν_t and the SGS stress divergence;
+//! 3. momentum right-hand side H_s = −C(u) + μ∇²u/ρ̄ + (ρ̄−ρ)g/ρ̄ + ρUΩcos(Ωt_s)/ρ̄ + F/ρ̄;
+//! 4. predictor u* = u + Δt(γ_s H_s + ζ_s H_{s−1});
+//! 5. projection with coefficient α_sΔt (direct, Dodd–Ferrante or PCG);
+//!
+//! and after the stages: diagnostics and the fluid acceleration
+//! Dũ/Dt = (ũⁿ⁺¹ − ũⁿ)/Δt + Σ_s w_s C(u⁽ˢ⁾), the RK-weighted convective term (w = ¼, 0, ¾ for
+//! RK3; 1 for Euler) — exactly the sum of the non-convective right-hand-side terms the
+//! integrator applied (pressure gradient, viscous, buoyancy, forcing, F/ρ̄).
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::diagnostics::{StageTimings, StepDiagnostics};
+use crate::grid::{Boundaries, Grid};
+use crate::momentum::{self, RhsTerms};
+use crate::params::{FluidParams, Integrator, PressureSolver};
+use crate::poisson::PoissonSolver;
+use crate::state::{FaceField, FluidState, ForceField};
+use crate::{FluidError, bc, ops, sgs};
+
+/// Wray (1990) low-storage RK3: γ, ζ, stage times c, and convective weights of Dũ/Dt.
+const RK3: [(f64, f64, f64, f64); 3] = [
+    (8.0 / 15.0, 0.0, 0.0, 0.25),
+    (5.0 / 12.0, -17.0 / 60.0, 8.0 / 15.0, 0.0),
+    (3.0 / 4.0, -5.0 / 12.0, 2.0 / 3.0, 0.75),
+];
+const EULER: [(f64, f64, f64, f64); 1] = [(1.0, 0.0, 0.0, 1.0)];
+
+/// Density summary of the current step.
+#[derive(Clone, Copy)]
+struct Density {
+    min: f64,
+    variable: bool,
+}
+
+/// Conjugate-gradient vectors (padded layout), allocated only when PCG is selected.
+struct Pcg {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    d: Vec<f64>,
+    q: Vec<f64>,
+}
+
+/// The solver. Construct once per grid; it keeps only scratch, all state is in [`FluidState`].
+pub struct FluidSolver {
+    grid: Grid,
+    bounds: Boundaries,
+    params: FluidParams,
+    h: FaceField,
+    h_prev: FaceField,
+    accel: FaceField,
+    nu_t: Vec<f64>,
+    poisson: PoissonSolver,
+    work: Vec<f64>,
+    phat: Vec<f64>,
+    pcg: Option<Pcg>,
+    partials: Vec<f64>,
+    partials2: Vec<[f64; 4]>,
+    nu_t_max: f64,
+    pool: std::sync::Arc<rayon::ThreadPool>,
+}
+
+impl FluidSolver {
+    /// Validates the inputs and allocates all scratch.
+    pub fn new(grid: Grid, bounds: Boundaries, params: FluidParams) -> Result<Self, FluidError> {
+        grid.validate()?;
+        bounds.validate()?;
+        params.validate()?;
+        if let Some(s) = params.smagorinsky
+            && s.van_driest
+            && sgs::no_slip_y(&bounds) == [false, false]
+        {
+            return Err(FluidError::InvalidParameter {
+                field: "smagorinsky.van_driest".into(),
+                value: "true".into(),
+                allowed: "only with a no-slip wall normal to y".into(),
+                reason: "van Driest damping needs the wall distance and u_tau of a y wall".into(),
+            });
+        }
+        let n = grid.len();
+        let pcg = matches!(params.pressure_solver, PressureSolver::Pcg { .. })
+            .then(|| Pcg { r: vec![0.0; n], z: vec![0.0; n], d: vec![0.0; n], q: vec![0.0; n] });
+        let nu_t = if params.smagorinsky.is_some() { vec![0.0; n] } else { Vec::new() };
+        let uses_df = params.pressure_solver == PressureSolver::DoddFerrante;
+        let threads = match params.threads {
+            0 if grid.cells() < 16_384 => 1,
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| {
+            FluidError::InvalidParameter {
+                field: "threads".into(),
+                value: threads.to_string(),
+                allowed: "a thread count the OS can start".into(),
+                reason: format!("rayon thread pool: {e}"),
+            }
+        })?;
+        Ok(Self {
+            pool: std::sync::Arc::new(pool),
+            poisson: PoissonSolver::new(&grid, &bounds),
+            h: FaceField::zeros(&grid),
+            h_prev: FaceField::zeros(&grid),
+            accel: FaceField::zeros(&grid),
+            nu_t,
+            work: vec![0.0; n],
+            phat: if uses_df { vec![0.0; n] } else { Vec::new() },
+            pcg,
+            partials: vec![0.0; grid.n[2] + 2],
+            partials2: vec![[0.0; 4]; grid.n[2] + 2],
+            nu_t_max: 0.0,
+            grid,
+            bounds,
+            params,
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+    /// The boundaries.
+    pub fn boundaries(&self) -> &Boundaries {
+        &self.bounds
+    }
+    /// The parameters.
+    pub fn params(&self) -> &FluidParams {
+        &self.params
+    }
+
+    /// Fluid acceleration Dũ/Dt at the faces from the last step, m/s² (see module doc); wall
+    /// faces and ghosts are 0 / meaningless.
+    pub fn acceleration(&self) -> &FaceField {
+        &self.accel
+    }
+
+    /// Writes Dũ/Dt − F/ρ̄_face (the acceleration without the external force of the last
+    /// step) into `out`, for the `force` and `state` (density) of that step.
+    pub fn acceleration_without_force(&self, state: &FluidState, force: &ForceField, out: &mut FaceField) {
+        self.pool.install(|| self.acceleration_without_force_inner(state, force, out))
+    }
+
+    fn acceleration_without_force_inner(&self, state: &FluidState, force: &ForceField, out: &mut FaceField) {
+        let s = self.grid.strides();
+        let rho = &state.density_kg_m3;
+        for c in 0..3 {
+            let o = s[c];
+            out.c[c]
+                .par_iter_mut()
+                .enumerate()
+                .zip(self.accel.c[c].par_iter().zip(force.c[c].par_iter()))
+                .for_each(|((id, out), (a, f))| {
+                    *out = if id >= o && id < rho.len() {
+                        a - f * 2.0 / (rho[id] + rho[id - o])
+                    } else {
+                        *a
+                    };
+                });
+        }
+    }
+
+    /// Largest stable Δt for `state`, s: min(cfl·Δ/(max|u|+max|v|+max|w|),
+    /// viscous_number·Δ²/ν_max, dt_max_s), ν_max = μ/min ρ̄ + (max ν_t of the last step).
+    pub fn stable_dt(&self, state: &FluidState) -> f64 {
+        self.pool.install(|| self.stable_dt_inner(state))
+    }
+
+    /// Number of worker threads of the solver's pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    fn stable_dt_inner(&self, state: &FluidState) -> f64 {
+        let maxabs =
+            |v: &[f64]| v.par_iter().map(|x| x.abs()).reduce(|| 0.0, |a: f64, b: f64| a.max(b));
+        let speed: f64 = state.velocity_m_s.c.iter().map(|c| maxabs(c)).sum();
+        let rho_min = state
+            .density_kg_m3
+            .par_iter()
+            .copied()
+            .filter(|r| *r > 0.0)
+            .reduce(|| f64::INFINITY, f64::min);
+        let nu = self.params.dynamic_viscosity_pa_s() / rho_min.min(self.params.density_kg_m3)
+            + self.nu_t_max;
+        let dx = self.grid.dx_m;
+        let dt_c = if speed > 0.0 { self.params.cfl * dx / speed } else { f64::INFINITY };
+        let dt_v = if nu > 0.0 { self.params.viscous_number * dx * dx / nu } else { f64::INFINITY };
+        dt_c.min(dt_v).min(self.params.dt_max_s)
+    }
+
+    /// Advances `state` by `dt_s` with the body force `force` (N/m³ at the faces).
+    pub fn step(
+        &mut self,
+        state: &mut FluidState,
+        force: &ForceField,
+        dt_s: f64,
+    ) -> Result<StepDiagnostics, FluidError> {
+        let pool = self.pool.clone();
+        pool.install(|| self.step_inner(state, force, dt_s))
+    }
+
+    fn step_inner(
+        &mut self,
+        state: &mut FluidState,
+        force: &ForceField,
+        dt_s: f64,
+    ) -> Result<StepDiagnostics, FluidError> {
+        let t0 = Instant::now();
+        let mut tm = StageTimings::default();
+        let mut diag = StepDiagnostics::default();
+        let density = self.check_inputs(state, Some(force), dt_s)?;
+        diag.variable_density = density.variable;
+        self.begin_acceleration(state, dt_s);
+        let stages: &[(f64, f64, f64, f64)] = match self.params.integrator {
+            Integrator::Rk3 => &RK3,
+            Integrator::Euler => &EULER,
+        };
+        for &(gamma, zeta, c, conv_w) in stages {
+            let t = Instant::now();
+            self.fill_velocity_ghosts(state);
+            if self.params.smagorinsky.is_some() {
+                self.subgrid_viscosity(state);
+            }
+            tm.sgs_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            self.momentum_rhs(state, force, state.t_s + c * dt_s, conv_w);
+            if self.params.smagorinsky.is_some() {
+                sgs::add_stress_divergence(&self.grid, &self.bounds, &state.velocity_m_s, &self.nu_t, &mut self.h);
+            }
+            self.predictor(state, dt_s * gamma, dt_s * zeta);
+            tm.momentum_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            self.project_stage(state, (gamma + zeta) * dt_s, density, &mut diag, &mut tm)?;
+            tm.pressure_s += t.elapsed().as_secs_f64();
+            std::mem::swap(&mut self.h, &mut self.h_prev);
+        }
+        state.t_s += dt_s;
+        let t = Instant::now();
+        self.finish(state, dt_s, &mut diag, true)?;
+        tm.diagnostics_s = t.elapsed().as_secs_f64();
+        tm.total_s = t0.elapsed().as_secs_f64();
+        diag.timings = tm;
+        Ok(diag)
+    }
+
+    /// Projects `state.velocity_m_s` onto divergence-free fields with coefficient `dt_s`
+    /// (u = u* − Δt ρ̄⁻¹∇p, p from the selected solver), without advancing time; returns the
+    /// diagnostics of the projected field. Used after the coupler overwrites velocities, and by
+    /// the projection verification.
+    pub fn project(&mut self, state: &mut FluidState, dt_s: f64) -> Result<StepDiagnostics, FluidError> {
+        let pool = self.pool.clone();
+        pool.install(|| self.project_inner(state, dt_s))
+    }
+
+    fn project_inner(&mut self, state: &mut FluidState, dt_s: f64) -> Result<StepDiagnostics, FluidError> {
+        let t0 = Instant::now();
+        let mut tm = StageTimings::default();
+        let mut diag = StepDiagnostics::default();
+        let density = self.check_inputs(state, None, dt_s)?;
+        diag.variable_density = density.variable;
+        let t = Instant::now();
+        self.project_stage(state, dt_s, density, &mut diag, &mut tm)?;
+        tm.pressure_s = t.elapsed().as_secs_f64();
+        self.finish(state, dt_s, &mut diag, false)?;
+        diag.t_s = state.t_s;
+        tm.total_s = t0.elapsed().as_secs_f64();
+        diag.timings = tm;
+        Ok(diag)
+    }
+
+    // ---- stages -------------------------------------------------------------------------
+
+    fn check_inputs(&mut self, state: &mut FluidState, force: Option<&ForceField>, dt_s: f64) -> Result<Density, FluidError> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(FluidError::InvalidParameter {
+                field: "dt_s".into(),
+                value: dt_s.to_string(),
+                allowed: "finite and > 0".into(),
+                reason: "time step; use FluidSolver::stable_dt".into(),
+            });
+        }
+        let n = self.grid.len();
+        let arrays: [(&str, usize); 9] = [
+            ("state.velocity_m_s.x", state.velocity_m_s.c[0].len()),
+            ("state.velocity_m_s.y", state.velocity_m_s.c[1].len()),
+            ("state.velocity_m_s.z", state.velocity_m_s.c[2].len()),
+            ("state.pressure_pa", state.pressure_pa.len()),
+            ("state.pressure_prev_pa", state.pressure_prev_pa.len()),
+            ("state.density_kg_m3", state.density_kg_m3.len()),
+            ("force.x", force.map_or(n, |f| f.c[0].len())),
+            ("force.y", force.map_or(n, |f| f.c[1].len())),
+            ("force.z", force.map_or(n, |f| f.c[2].len())),
+        ];
+        for (field, found) in arrays {
+            if found != n {
+                return Err(FluidError::SizeMismatch { field: field.into(), expected: n, found });
+            }
+        }
+        let g = self.grid;
+        let s = g.strides();
+        let rho = &state.density_kg_m3;
+        // Per plane: [min ρ, max ρ, first bad padded index (or −1), which field].
+        self.partials2.par_iter_mut().enumerate().for_each(|(kp, out)| {
+            *out = [f64::INFINITY, 0.0, -1.0, 0.0];
+            if kp < 1 || kp > g.n[2] {
+                return;
+            }
+            for jp in 1..=g.n[1] {
+                for ip in 1..=g.n[0] {
+                    let id = ip + jp * s[1] + kp * s[2];
+                    let r = rho[id];
+                    if !(r.is_finite() && r > 0.0) && out[2] < 0.0 {
+                        *out = [out[0], out[1], id as f64, 0.0];
+                    }
+                    for c in 0..3 {
+                        if force.is_some_and(|f| !f.c[c][id].is_finite()) && out[2] < 0.0 {
+                            out[2] = id as f64;
+                            out[3] = 1.0 + c as f64;
+                        }
+                    }
+                    out[0] = out[0].min(r);
+                    out[1] = out[1].max(r);
+                }
+            }
+        });
+        let mut min = f64::INFINITY;
+        let mut max = 0.0_f64;
+        for p in &self.partials2 {
+            if p[2] >= 0.0 {
+                let id = p[2] as usize;
+                let (field, value, reason) = match p[3] as usize {
+                    0 => ("state.density_kg_m3", rho[id], "mixture density must be finite and > 0"),
+                    c => (
+                        ["force.x", "force.y", "force.z"][c - 1],
+                        force.map_or(f64::NAN, |f| f.c[c - 1][id]),
+                        "body force must be finite",
+                    ),
+                };
+                return Err(self.bad_value(field, id, value, reason));
+            }
+            min = min.min(p[0]);
+            max = max.max(p[1]);
+        }
+        bc::fill_scalar(&g, &self.bounds, &mut state.density_kg_m3);
+        Ok(Density { min, variable: max != min })
+    }
+
+    fn bad_value(&self, field: &str, id: usize, value: f64, reason: &str) -> FluidError {
+        let p = self.grid.padded_coords(id);
+        FluidError::BadValue {
+            field: field.into(),
+            cell: [p[0] as isize - 1, p[1] as isize - 1, p[2] as isize - 1],
+            value,
+            reason: reason.into(),
+        }
+    }
+
+    fn begin_acceleration(&mut self, state: &FluidState, dt: f64) {
+        for c in 0..3 {
+            self.accel.c[c]
+                .par_iter_mut()
+                .zip(state.velocity_m_s.c[c].par_iter())
+                .for_each(|(a, u)| *a = -u / dt);
+        }
+    }
+
+    fn fill_velocity_ghosts(&self, state: &mut FluidState) {
+        for c in 0..3 {
+            bc::fill_velocity(&self.grid, &self.bounds, c, &mut state.velocity_m_s.c[c]);
+        }
+    }
+
+    fn subgrid_viscosity(&mut self, state: &FluidState) {
+        let Some(sm) = self.params.smagorinsky else { return };
+        let nu = self.params.kinematic_viscosity_m2_s;
+        let damping = sm.van_driest.then(|| {
+            (
+                sgs::friction_velocities(&self.grid, &self.bounds, &state.velocity_m_s, nu),
+                nu,
+                sgs::no_slip_y(&self.bounds),
+            )
+        });
+        self.nu_t_max = sgs::eddy_viscosity(
+            &self.grid,
+            &state.velocity_m_s,
+            sm.cs,
+            damping,
+            &mut self.nu_t,
+            &mut self.partials,
+        );
+        bc::fill_scalar(&self.grid, &self.bounds, &mut self.nu_t);
+    }
+
+    fn momentum_rhs(&mut self, state: &FluidState, force: &ForceField, t: f64, conv_w: f64) {
+        let p = &self.params;
+        let osc = p.oscillatory.map_or(0.0, |o| {
+            let omega = 2.0 * std::f64::consts::PI / o.period_s;
+            p.density_kg_m3 * o.amplitude_m_s * omega * (omega * t).cos()
+        });
+        let terms = RhsTerms {
+            rho: p.density_kg_m3,
+            mu: p.dynamic_viscosity_pa_s(),
+            gravity: p.gravity_m_s2,
+            oscillatory_n_m3: osc,
+        };
+        momentum::rhs(
+            &self.grid,
+            &self.bounds,
+            &state.velocity_m_s,
+            &state.density_kg_m3,
+            force,
+            terms,
+            &mut self.h,
+            &mut self.accel,
+            conv_w,
+        );
+    }
+
+    fn predictor(&self, state: &mut FluidState, a: f64, b: f64) {
+        for c in 0..3 {
+            let u = &mut state.velocity_m_s.c[c];
+            let (h, hp) = (&self.h.c[c], &self.h_prev.c[c]);
+            if b == 0.0 {
+                u.par_iter_mut().zip(h.par_iter()).for_each(|(u, h)| *u += a * h);
+            } else {
+                u.par_iter_mut()
+                    .zip(h.par_iter().zip(hp.par_iter()))
+                    .for_each(|(u, (h, hp))| *u += a * h + b * hp);
+            }
+        }
+    }
+
+    fn project_stage(
+        &mut self,
+        state: &mut FluidState,
+        coef: f64,
+        density: Density,
+        diag: &mut StepDiagnostics,
+        tm: &mut StageTimings,
+    ) -> Result<(), FluidError> {
+        let g = self.grid;
+        let b = self.bounds;
+        self.fill_velocity_ghosts(state);
+        std::mem::swap(&mut state.pressure_pa, &mut state.pressure_prev_pa);
+        let rho = &state.density_kg_m3;
+        if !density.variable {
+            // ∇²p = ρ ∇·u*/(αΔt);  u = u* − (αΔt/ρ)∇p.
+            let rho_c = density.min;
+            ops::divergence_into_b(&g, &state.velocity_m_s, rho_c / coef, self.poisson.rhs_mut());
+            let t = Instant::now();
+            self.poisson.solve();
+            tm.poisson_s += t.elapsed().as_secs_f64();
+            diag.poisson_solves += 1;
+            ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
+            bc::fill_scalar(&g, &b, &mut state.pressure_pa);
+            ops::correct_velocity(&g, &b, &mut state.velocity_m_s, rho, &state.pressure_pa, coef, Some(1.0 / rho_c), None);
+            return Ok(());
+        }
+        match self.params.pressure_solver {
+            PressureSolver::DoddFerrante => {
+                // β0∇²p = ∇·u*/(αΔt) − ∇·((β−β0)∇p̂),  p̂ = 2pⁿ − pⁿ⁻¹,  β0 = 1/min ρ̄.
+                let beta0 = 1.0 / density.min;
+                self.phat
+                    .par_iter_mut()
+                    .zip(state.pressure_prev_pa.par_iter().zip(state.pressure_pa.par_iter()))
+                    .for_each(|(ph, (pn, pnm1))| *ph = 2.0 * pn - pnm1);
+                ops::div_beta_grad(&g, rho, &self.phat, beta0, &mut self.work);
+                let rhs = self.poisson.rhs_mut();
+                ops::divergence_into_b(&g, &state.velocity_m_s, 1.0 / (coef * beta0), rhs);
+                ops::add_padded_to_b(&g, &self.work, -1.0 / beta0, rhs);
+                let t = Instant::now();
+                self.poisson.solve();
+                tm.poisson_s += t.elapsed().as_secs_f64();
+                diag.poisson_solves += 1;
+                ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
+                bc::fill_scalar(&g, &b, &mut state.pressure_pa);
+                ops::correct_velocity(
+                    &g,
+                    &b,
+                    &mut state.velocity_m_s,
+                    rho,
+                    &state.pressure_pa,
+                    coef,
+                    Some(beta0),
+                    Some(&self.phat),
+                );
+            }
+            PressureSolver::Pcg { tolerance, max_iterations } => {
+                state.pressure_pa.copy_from_slice(&state.pressure_prev_pa);
+                let (iters, res) = self.pcg_solve(state, coef, tolerance, max_iterations, tm)?;
+                diag.cg_iterations += iters;
+                diag.poisson_solves += iters + 1;
+                diag.cg_residual = Some(diag.cg_residual.map_or(res, |r: f64| r.max(res)));
+                let rho = &state.density_kg_m3;
+                bc::fill_scalar(&g, &b, &mut state.pressure_pa);
+                ops::correct_velocity(&g, &b, &mut state.velocity_m_s, rho, &state.pressure_pa, coef, None, None);
+            }
+        }
+        Ok(())
+    }
+
+    /// Preconditioned CG on ∇·(β∇p) = ∇·u*/coef, starting from `state.pressure_pa`.
+    fn pcg_solve(
+        &mut self,
+        state: &mut FluidState,
+        coef: f64,
+        tol: f64,
+        max_it: usize,
+        tm: &mut StageTimings,
+    ) -> Result<(usize, f64), FluidError> {
+        let g = self.grid;
+        let bnd = self.bounds;
+        let Some(v) = self.pcg.as_mut() else {
+            return Err(FluidError::InvalidParameter {
+                field: "pressure_solver".into(),
+                value: "Pcg".into(),
+                allowed: "set at construction".into(),
+                reason: "CG vectors were not allocated".into(),
+            });
+        };
+        let rho = &state.density_kg_m3;
+        let x = &mut state.pressure_pa;
+        let bvec = &mut self.work;
+        ops::divergence_into_b(&g, &state.velocity_m_s, 1.0 / coef, self.poisson.rhs_mut());
+        ops::b_to_padded(&g, self.poisson.solution(), 1.0, bvec);
+        bc::fill_scalar(&g, &bnd, x);
+        ops::div_beta_grad(&g, rho, x, 0.0, &mut v.q);
+        v.r.par_iter_mut().zip(bvec.par_iter().zip(v.q.par_iter())).for_each(|(r, (b, q))| *r = b - q);
+        let bnorm = ops::dot_interior(&g, bvec, bvec, &mut self.partials).sqrt();
+        if bnorm == 0.0 {
+            return Ok((0, 0.0));
+        }
+        let precondition = |poisson: &mut PoissonSolver, r: &[f64], z: &mut [f64], tm: &mut StageTimings| {
+            ops::padded_to_b(&g, r, 1.0, poisson.rhs_mut());
+            let t = Instant::now();
+            poisson.solve();
+            tm.poisson_s += t.elapsed().as_secs_f64();
+            ops::b_to_padded(&g, poisson.solution(), 1.0, z);
+        };
+        let mut res = ops::dot_interior(&g, &v.r, &v.r, &mut self.partials).sqrt() / bnorm;
+        if res <= tol {
+            return Ok((0, res));
+        }
+        precondition(&mut self.poisson, &v.r, &mut v.z, tm);
+        v.d.copy_from_slice(&v.z);
+        let mut rz = ops::dot_interior(&g, &v.r, &v.z, &mut self.partials);
+        for it in 1..=max_it {
+            bc::fill_scalar(&g, &bnd, &mut v.d);
+            ops::div_beta_grad(&g, rho, &v.d, 0.0, &mut v.q);
+            let dq = ops::dot_interior(&g, &v.d, &v.q, &mut self.partials);
+            let alpha = rz / dq;
+            x.par_iter_mut().zip(v.d.par_iter()).for_each(|(x, d)| *x += alpha * d);
+            v.r.par_iter_mut().zip(v.q.par_iter()).for_each(|(r, q)| *r -= alpha * q);
+            res = ops::dot_interior(&g, &v.r, &v.r, &mut self.partials).sqrt() / bnorm;
+            if res <= tol {
+                return Ok((it, res));
+            }
+            precondition(&mut self.poisson, &v.r, &mut v.z, tm);
+            let rz_new = ops::dot_interior(&g, &v.r, &v.z, &mut self.partials);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            v.d.par_iter_mut().zip(v.z.par_iter()).for_each(|(d, z)| *d = z + beta * *d);
+        }
+        Err(FluidError::PressureNotConverged { iterations: max_it, residual: res, tolerance: tol })
+    }
+
+    /// Ghosts, Dũ/Dt, and the diagnostics of the new state; fails on non-finite values.
+    fn finish(
+        &mut self,
+        state: &mut FluidState,
+        dt: f64,
+        diag: &mut StepDiagnostics,
+        acceleration: bool,
+    ) -> Result<(), FluidError> {
+        self.fill_velocity_ghosts(state);
+        for c in (0..3).filter(|_| acceleration) {
+            self.accel.c[c]
+                .par_iter_mut()
+                .zip(state.velocity_m_s.c[c].par_iter())
+                .for_each(|(a, u)| *a += u / dt);
+        }
+        let g = self.grid;
+        let s = g.strides();
+        let vel = &state.velocity_m_s;
+        let rho = &state.density_kg_m3;
+        let p = &state.pressure_pa;
+        let vol = g.dx_m.powi(3);
+        let inv_dx = 1.0 / g.dx_m;
+        // Per plane: [max |div|, max |u|, KE, first bad padded index or −1]; plus per-component max.
+        self.partials2.par_iter_mut().enumerate().for_each(|(kp, out)| {
+            *out = [0.0, 0.0, 0.0, -1.0];
+            if kp < 1 || kp > g.n[2] {
+                return;
+            }
+            for jp in 1..=g.n[1] {
+                for ip in 1..=g.n[0] {
+                    let id = ip + jp * s[1] + kp * s[2];
+                    let mut div = 0.0;
+                    for c in 0..3 {
+                        let u = vel.c[c][id];
+                        div += vel.c[c][id + s[c]] - u;
+                        out[1] = out[1].max(u.abs());
+                        out[2] += 0.25 * (rho[id] + rho[id - s[c]]) * u * u * vol;
+                        if !u.is_finite() && out[3] < 0.0 {
+                            out[3] = (id * 4 + c) as f64;
+                        }
+                    }
+                    if !p[id].is_finite() && out[3] < 0.0 {
+                        out[3] = (id * 4 + 3) as f64;
+                    }
+                    out[0] = out[0].max((div * inv_dx).abs());
+                }
+            }
+        });
+        let mut ke = 0.0;
+        for o in &self.partials2 {
+            if o[3] >= 0.0 {
+                let code = o[3] as usize;
+                let (id, c) = (code / 4, code % 4);
+                let field = ["velocity_m_s.x", "velocity_m_s.y", "velocity_m_s.z", "pressure_pa"][c];
+                let value = if c < 3 { vel.c[c][id] } else { p[id] };
+                return Err(self.bad_value(
+                    field,
+                    id,
+                    value,
+                    "non-finite after the step: reduce dt_s (check cfl/viscous_number) or inspect the force and density fields",
+                ));
+            }
+            diag.max_divergence_1_s = diag.max_divergence_1_s.max(o[0]);
+            diag.max_velocity_m_s = diag.max_velocity_m_s.max(o[1]);
+            ke += o[2];
+        }
+        diag.kinetic_energy_j = ke;
+        diag.divergence_relative = if diag.max_velocity_m_s > 0.0 {
+            diag.max_divergence_1_s * g.dx_m / diag.max_velocity_m_s
+        } else {
+            0.0
+        };
+        let maxabs =
+            |v: &[f64]| v.par_iter().map(|x| x.abs()).reduce(|| 0.0, |a: f64, b: f64| a.max(b));
+        let speed: f64 = vel.c.iter().map(|c| maxabs(c)).sum();
+        diag.cfl = dt * speed * inv_dx;
+        let nu = self.params.dynamic_viscosity_pa_s()
+            / rho.par_iter().copied().filter(|r| *r > 0.0).reduce(|| f64::INFINITY, f64::min)
+            + self.nu_t_max;
+        diag.viscous_number = dt * nu * inv_dx * inv_dx;
+        diag.max_eddy_viscosity_m2_s = self.nu_t_max;
+        diag.t_s = state.t_s;
+        diag.dt_s = dt;
+        Ok(())
+    }
+}

@@ -1,0 +1,21 @@
+//! Plane Poiseuille flow (exact steady Navier–Stokes solution) within 0.5 % of u_max; a free-slip channel under a uniform force stays uniform (u = Ft/ρ) to round-off.
+
+use coupler::verify::{Size, channel};
+
+#[test]
+fn channel_case_passes() {
+    let checks = channel::run(Size::Test).expect("case runs");
+    for c in &checks {
+        println!(
+            "{}: {:e} (reference {}, tolerance {} {}) {}",
+            c.metric,
+            c.value,
+            c.reference,
+            c.tolerance,
+            c.unit,
+            if c.pass { "PASS" } else { "FAIL" }
+        );
+    }
+    let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
+    assert!(failed.is_empty(), "failed checks: {failed:#?}");
+}

@@ -1,0 +1,21 @@
+//! Pressure projection: divergence at round-off (≤ 1e-10 relative) for density ratios 1, 1.3 and 3; Dodd–Ferrante (2014) and PCG against a PCG reference converged to 1e-13.
+
+use coupler::verify::{Size, projection};
+
+#[test]
+fn projection_case_passes() {
+    let checks = projection::run(Size::Test).expect("case runs");
+    for c in &checks {
+        println!(
+            "{}: {:e} (reference {}, tolerance {} {}) {}",
+            c.metric,
+            c.value,
+            c.reference,
+            c.tolerance,
+            c.unit,
+            if c.pass { "PASS" } else { "FAIL" }
+        );
+    }
+    let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
+    assert!(failed.is_empty(), "failed checks: {failed:#?}");
+}

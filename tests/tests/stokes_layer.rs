@@ -1,0 +1,21 @@
+//! Stokes' second problem (Stokes 1851; Schlichting, Boundary-Layer Theory §5): amplitude and phase of u(y) within 1 % at δ/Δ = 8, wall shear leading the free stream by 45° ± 1°.
+
+use coupler::verify::{Size, stokes_layer};
+
+#[test]
+fn stokes_layer_case_passes() {
+    let checks = stokes_layer::run(Size::Test).expect("case runs");
+    for c in &checks {
+        println!(
+            "{}: {:e} (reference {}, tolerance {} {}) {}",
+            c.metric,
+            c.value,
+            c.reference,
+            c.tolerance,
+            c.unit,
+            if c.pass { "PASS" } else { "FAIL" }
+        );
+    }
+    let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
+    assert!(failed.is_empty(), "failed checks: {failed:#?}");
+}
