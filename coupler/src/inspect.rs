@@ -12,9 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::CouplerError;
 use crate::record::writer::{METADATA_NAME, SCENE_ATTACHMENT};
 use crate::record::{LogEvent, Truncation, read_log};
-use crate::schema::{
-    Channel, DemDiagnostics, Fault, FluidDiagnostics, StepControl, decode,
-};
+use crate::schema::{Channel, DemDiagnostics, Fault, FluidDiagnostics, StepControl, decode};
 
 /// Min / mean / max / last of one diagnostic over the steps of a log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -213,7 +211,10 @@ pub fn inspect(path: &Path) -> Result<InspectReport, CouplerError> {
                         match decode::<FluidDiagnostics>(c, data) {
                             Ok(d) => {
                                 let mut put = |k: &str, v: f64| {
-                                    fluid.entry(k.to_string()).or_insert_with(SeriesSummary::new).push(v)
+                                    fluid
+                                        .entry(k.to_string())
+                                        .or_insert_with(SeriesSummary::new)
+                                        .push(v)
                                 };
                                 put("cfl", d.cfl);
                                 put("max_div_1_s", d.max_div_1_s);

@@ -1,26 +1,23 @@
-//! Quick sanity run: worst restitution error over the impact phase, against C.
+//! Debug: sliding sphere.
 use dem::*;
 fn main() -> Result<(), DemError> {
-    for e in [0.3, 0.6, 0.9] {
-        for c in [50.0, 100.0, 200.0, 400.0] {
-            let mut worst: f64 = 0.0;
-            for ph in 0..16 {
-                let law = ContactLaw::from_restitution(1000.0, e, 0.0, 0.8)?;
-                let world = World::new(Vec3::new(-1.0, -1.0, -1.0), Vec3::new(1.0, 1.0, 1.0), [false; 3], Gravity::Off)?
-                    .with_wall(Wall::new("w", Vec3::zeros(), Vec3::new(1.0, 0.0, 0.0))?);
-                let mut dem = Dem::new(world, law, DemParams { courant: c, ..Default::default() })?;
-                let mut p = Particles::new();
-                p.push_ball(0, 0, Vec3::new(0.0057, 0.0, 0.0), 0.005, 1318.0)?;
-                p.velocity_m_s[0].x = -0.2;
-                let st = dem.stable_step(&p);
-                // shift the phase: first advance a fraction of a step
-                dem.advance(&mut p, &[], &[], st.dt_s * (ph as f64 + 0.5) / 16.0, 1)?;
-                let n = (0.02 / st.dt_s) as usize;
-                dem.advance(&mut p, &[], &[], st.dt_s * n as f64, n)?;
-                let em = p.velocity_m_s[0].x / 0.2;
-                worst = worst.max((em / e - 1.0).abs());
-            }
-            println!("e {e} C {c}: worst rel err {worst:.2e}");
+    let (r, rho, v0, g, k_n, mu) = (0.005, 2500.0, 0.5, 9.81, 1.0e5, 0.3);
+    let law = ContactLaw::from_restitution(k_n, 0.5, mu, 2.0 / 7.0)?;
+    let world = World::new(Vec3::new(-1.0, -0.1, -0.1), Vec3::new(1.0, 0.1, 0.1), [false; 3], Gravity::On { acceleration_m_s2: Vec3::new(0.0, -g, 0.0) })?
+        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
+    let mut p = Particles::new();
+    p.push_ball(0, 0, Vec3::zeros(), r, rho)?;
+    let m = p.mass_kg[0];
+    p.position_m[0] = Vec3::new(0.0, r - m * g / k_n, 0.0);
+    p.velocity_m_s[0] = Vec3::new(v0, 0.0, 0.0);
+    let mut dem = Dem::new(world, law, DemParams { courant: 50.0, ..Default::default() })?;
+    let dt = dem.stable_step(&p).dt_s;
+    println!("dt {dt} m {m}");
+    for k in 0..5000 {
+        dem.advance(&mut p, &[], &[], dt, 1)?;
+        if k % 250 == 0 {
+            let f = p.contacts.force_n()[0];
+            println!("t {:.5} v {:.6} w {:.4} y {:.4e} Fx {:.4e} Fy {:.4e} ratio {:.4}", (k + 1) as f64 * dt, p.velocity_m_s[0].x, p.omega_rad_s[0].z, p.position_m[0].y - r, f.x, f.y, f.x / f.y);
         }
     }
     Ok(())

@@ -116,6 +116,12 @@ pub enum DemError {
         /// The threshold, J/kg.
         threshold_j_per_kg: f64,
     },
+    /// The LIGGGHTS peer could not be run or its output not read.
+    #[error("LIGGGHTS peer: {reason}")]
+    Peer {
+        /// What went wrong and how to fix it.
+        reason: String,
+    },
     /// A convex shape could not be built.
     #[error("shape: {reason}")]
     Shape {

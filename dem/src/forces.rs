@@ -47,16 +47,15 @@ fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64,
         }
     }
     x += vt * dt_hist;
-    let mut ft = -x * c.k_t;
-    let ft_el2 = ft.norm_squared();
+    let mut ft = -x * c.k_t - vt * c.c_t;
+    let ft2 = ft.norm_squared();
     let limit = law.friction * fn_mag.abs();
-    if ft_el2 > limit * limit {
-        // Sliding: the spring is cut back to the Coulomb limit (no tangential damping).
-        let s = limit / ft_el2.sqrt();
+    if ft2 > limit * limit {
+        // Sliding: the total tangential force (spring + dashpot) is cut back to the Coulomb
+        // limit and the spring set consistently (as LAMMPS gran/hooke/history).
+        let s = limit / ft2.sqrt();
         ft *= s;
-        x *= s;
-    } else {
-        ft -= vt * c.c_t;
+        x = if c.k_t > 0.0 { -(ft + vt * c.c_t) / c.k_t } else { Vec3::zeros() };
     }
     *xi = x;
     (n * fn_mag + ft, fn_mag.abs())

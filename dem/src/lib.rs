@@ -59,6 +59,7 @@ pub mod contact;
 pub mod convert;
 pub mod error;
 mod forces;
+pub mod liggghts;
 pub mod neighbor;
 pub mod particles;
 pub mod shape;

@@ -61,6 +61,10 @@ fn component<const C: usize>(
     let uc = &vel.c[C];
     let osc = if C == 0 { t.oscillatory_n_m3 } else { 0.0 };
     let grav = t.gravity[C];
+    let len = r[0].1 - r[0].0;
+    let [u0, u1, u2] = [&vel.c[0][..], &vel.c[1][..], &vel.c[2][..]];
+    let (o0, o1, o2) = (s[0] as isize, s[1] as isize, s[2] as isize);
+    let oci = oc as isize;
     h.par_chunks_mut(s[2]).zip(accel.par_chunks_mut(s[2])).enumerate().for_each(
         |(kp, (hp, ap))| {
             if kp < r[2].0 || kp >= r[2].1 {
@@ -68,32 +72,55 @@ fn component<const C: usize>(
             }
             let pk = kp * s[2];
             for jp in r[1].0..r[1].1 {
-                let l0 = jp * s[1];
-                for ip in r[0].0..r[0].1 {
-                    let id = pk + l0 + ip;
-                    let me = uc[id];
-                    let mut conv = 0.0;
-                    let mut diff = -6.0 * me;
-                    for d in 0..3 {
-                        let od = s[d];
-                        let ud = &vel.c[d];
-                        let up = uc[id + od];
-                        let um = uc[id - od];
-                        let fp = (me + up) * (ud[id + od] + ud[id + od - oc]);
-                        let fm = (um + me) * (ud[id] + ud[id - oc]);
-                        conv += fp - fm;
-                        diff += up + um;
+                let lo = jp * s[1] + r[0].0;
+                let base = (pk + lo) as isize;
+                // Row slices of length `len` at flat offset `off` from the row start.
+                let sl = |a, off| row(a, base + off, len);
+                let (me, rc, rm, f) = (sl(uc, 0), sl(rho, 0), sl(rho, -oci), sl(force, 0));
+                let (xp, xm, yp, ym, zp, zm) =
+                    (sl(uc, o0), sl(uc, -o0), sl(uc, o1), sl(uc, -o1), sl(uc, o2), sl(uc, -o2));
+                // Transport velocities u_d at the four positions of the d-flux stencil.
+                let (a0, b0, c0, d0) = (sl(u0, o0), sl(u0, o0 - oci), sl(u0, 0), sl(u0, -oci));
+                let (a1, b1, c1, d1) = (sl(u1, o1), sl(u1, o1 - oci), sl(u1, 0), sl(u1, -oci));
+                let (a2, b2, c2, d2) = (sl(u2, o2), sl(u2, o2 - oci), sl(u2, 0), sl(u2, -oci));
+                // The stencil at face i of the row; a macro so that both loops inline it.
+                macro_rules! kernel {
+                    ($i:expr) => {{
+                        let i = $i;
+                        let m = me[i];
+                        let conv = q
+                            * ((m + xp[i]) * (a0[i] + b0[i]) - (xm[i] + m) * (c0[i] + d0[i])
+                                + (m + yp[i]) * (a1[i] + b1[i])
+                                - (ym[i] + m) * (c1[i] + d1[i])
+                                + (m + zp[i]) * (a2[i] + b2[i])
+                                - (zm[i] + m) * (c2[i] + d2[i]));
+                        let diff = xp[i] + xm[i] + yp[i] + ym[i] + zp[i] + zm[i] - 6.0 * m;
+                        let rf = 0.5 * (rc[i] + rm[i]);
+                        let hv = -conv + (lap * diff + (rf - t.rho) * grav + osc + f[i]) / rf;
+                        (hv, conv)
+                    }};
+                }
+                let out = &mut hp[lo..lo + len];
+                if conv_weight != 0.0 {
+                    let acc = &mut ap[lo..lo + len];
+                    for i in 0..len {
+                        let (hv, conv) = kernel!(i);
+                        out[i] = hv;
+                        acc[i] += conv_weight * conv;
                     }
-                    conv *= q;
-                    let rf = 0.5 * (rho[id] + rho[id - oc]);
-                    let inv_rf = 1.0 / rf;
-                    hp[l0 + ip] = -conv
-                        + inv_rf * (lap * diff + (rf - t.rho) * grav + osc + force[id]);
-                    if conv_weight != 0.0 {
-                        ap[l0 + ip] += conv_weight * conv;
+                } else {
+                    for i in 0..len {
+                        out[i] = kernel!(i).0;
                     }
                 }
             }
         },
     );
+}
+
+/// The `len` entries of `a` from flat index `start`.
+#[inline(always)]
+pub(crate) fn row(a: &[f64], start: isize, len: usize) -> &[f64] {
+    let st = start as usize;
+    &a[st..st + len]
 }

@@ -22,7 +22,8 @@ fn inspect_summarises_a_log() {
             rec.record(step, step as f64 * common::DT_S, m).expect("recorded");
         }
         if step == 6 || step == 8 {
-            rec.record(step, step as f64 * common::DT_S, Message::Fault(common::fault(step))).expect("recorded");
+            rec.record(step, step as f64 * common::DT_S, Message::Fault(common::fault(step)))
+                .expect("recorded");
         }
     }
     rec.finish().expect("finishes");
@@ -57,7 +58,10 @@ fn inspect_summarises_a_log() {
     assert_eq!(count("/viz/particles"), Some(2));
     assert_eq!(count("/fault"), Some(2));
     for c in &r.channels {
-        assert_eq!((c.schema_encoding.as_str(), c.message_encoding.as_str()), ("jsonschema", "json"));
+        assert_eq!(
+            (c.schema_encoding.as_str(), c.message_encoding.as_str()),
+            ("jsonschema", "json")
+        );
     }
 
     // The first fault, not the last.
@@ -71,7 +75,14 @@ fn inspect_summarises_a_log() {
     assert_eq!(back.steps.count, steps);
     let text = r.to_text();
     println!("{text}");
-    for needle in ["/dem/kinematics", "cosim.ParticleKinematics", "first fault (2 in all): dem side, step 6", "particle 17", "record-test", "cfl"] {
+    for needle in [
+        "/dem/kinematics",
+        "cosim.ParticleKinematics",
+        "first fault (2 in all): dem side, step 6",
+        "particle 17",
+        "record-test",
+        "cfl",
+    ] {
         assert!(text.contains(needle), "text lacks '{needle}':\n{text}");
     }
 }

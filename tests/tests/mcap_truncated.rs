@@ -10,7 +10,9 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use coupler::inspect::inspect;
-use coupler::record::{LogHeader, LogOptions, RecordPolicy, Recorder, RecorderOptions, read_messages};
+use coupler::record::{
+    LogHeader, LogOptions, RecordPolicy, Recorder, RecorderOptions, read_messages,
+};
 use coupler::schema::Message;
 
 const CHILD_ENV: &str = "COSIM_TEST_CHILD_LOG";
@@ -54,7 +56,10 @@ fn cut_at_any_offset_reads_a_prefix() {
     for &cut in &cuts {
         std::fs::write(&cut_path, &bytes[..cut]).expect("write cut");
         let report = inspect(&cut_path).unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
-        let t = report.truncation.as_ref().unwrap_or_else(|| panic!("cut at {cut} of {n}: not reported truncated"));
+        let t = report
+            .truncation
+            .as_ref()
+            .unwrap_or_else(|| panic!("cut at {cut} of {n}: not reported truncated"));
         assert!(t.valid_bytes as usize <= cut, "cut {cut}: valid {}", t.valid_bytes);
         assert!(!report.complete);
         let (got, outcome) = read_messages(&cut_path).expect("reads");
@@ -68,7 +73,11 @@ fn cut_at_any_offset_reads_a_prefix() {
         max_steps_seen = max_steps_seen.max(report.steps.count);
         if report.steps.count > 0 {
             // The metadata and the scene are written before any message.
-            assert_eq!(report.metadata.get("mode").map(String::as_str), Some("thread"), "cut {cut}");
+            assert_eq!(
+                report.metadata.get("mode").map(String::as_str),
+                Some("thread"),
+                "cut {cut}"
+            );
             assert_eq!(report.scene.as_deref(), Some(common::SCENE), "cut {cut}");
         }
     }
@@ -79,6 +88,26 @@ fn cut_at_any_offset_reads_a_prefix() {
     // A cut at a record boundary (just before the summary) is also reported.
     let text = inspect(&cut_path).expect("reads").to_text();
     assert!(text.contains("TRUNCATED"), "{text}");
+}
+
+#[test]
+fn a_record_claiming_an_absurd_length_is_a_truncation() {
+    // What a writer that patches chunk headers in place leaves when killed: a chunk record
+    // whose length is still the placeholder u64::MAX. The reader must not try to allocate it.
+    let dir = common::test_dir("absurd");
+    let full = dir.join("full.mcap");
+    write_log(&full, 3);
+    let bytes = std::fs::read(&full).expect("log exists");
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+    let valid = inspect(&cut).expect("reads").truncation.expect("truncated").valid_bytes as usize;
+    let mut damaged = bytes[..valid].to_vec();
+    damaged.push(0x06); // chunk opcode
+    damaged.extend_from_slice(&u64::MAX.to_le_bytes());
+    damaged.extend_from_slice(&[0xAB; 100]);
+    std::fs::write(&cut, &damaged).expect("write");
+    let r = inspect(&cut).expect("a damaged tail is not an error");
+    assert_eq!(r.truncation.expect("truncated").valid_bytes as usize, valid);
 }
 
 #[test]
@@ -100,7 +129,8 @@ fn child_writer_until_killed() {
         panic!("run only by killed_writer_leaves_a_readable_log (needs {CHILD_ENV})");
     };
     let header = LogHeader::standard("thread", 1, 1, "all", Some(common::SCENE.to_string()));
-    let rec = Recorder::start(Path::new(&path), flush_every_step(), &header).expect("recorder starts");
+    let rec =
+        Recorder::start(Path::new(&path), flush_every_step(), &header).expect("recorder starts");
     for step in 0.. {
         for m in common::step_messages(step, 20, 3, false) {
             rec.record(step, step as f64 * common::DT_S, m).expect("recorded");

@@ -17,7 +17,11 @@ use coupler::schema::{Channel, Message};
 fn options(policy: RecordPolicy) -> RecorderOptions {
     RecorderOptions {
         policy,
-        log: LogOptions { chunk_size_bytes: 256 << 10, flush_every_steps: 3, ..LogOptions::default() },
+        log: LogOptions {
+            chunk_size_bytes: 256 << 10,
+            flush_every_steps: 3,
+            ..LogOptions::default()
+        },
         queue_capacity: 8,
     }
 }
@@ -27,7 +31,12 @@ fn header(policy: RecordPolicy) -> LogHeader {
 }
 
 /// Records `steps` coupling steps (with a fault at `fault_at`) and returns what was sent.
-fn record_run(path: &Path, policy: RecordPolicy, steps: u64, fault_at: Option<u64>) -> Vec<(u64, Message)> {
+fn record_run(
+    path: &Path,
+    policy: RecordPolicy,
+    steps: u64,
+    fault_at: Option<u64>,
+) -> Vec<(u64, Message)> {
     let rec = Recorder::start(path, options(policy), &header(policy)).expect("recorder starts");
     let mut sent = Vec::new();
     for step in 0..steps {
@@ -68,7 +77,9 @@ fn policy_all_reads_back_bit_exact() {
     let mut scene = None;
     read_log(&path, |e| {
         match e {
-            coupler::record::LogEvent::Metadata { name, entries } => meta = Some((name.to_string(), entries.clone())),
+            coupler::record::LogEvent::Metadata { name, entries } => {
+                meta = Some((name.to_string(), entries.clone()))
+            }
             coupler::record::LogEvent::Attachment(a) => scene = Some(a.data.clone()),
             _ => {}
         }
@@ -91,7 +102,8 @@ fn policy_exchange_keeps_only_the_exchange() {
     let (got, _) = read_messages(&path).expect("log reads");
     let channels: BTreeSet<Channel> = got.iter().map(|m| m.channel).collect();
     let want: BTreeSet<Channel> =
-        [Channel::Step, Channel::Loads, Channel::Kinematics, Channel::Occupancy, Channel::Fault].into();
+        [Channel::Step, Channel::Loads, Channel::Kinematics, Channel::Occupancy, Channel::Fault]
+            .into();
     assert_eq!(channels, want);
     assert_eq!(got.len(), 5 * 4 + 1);
 }
@@ -118,11 +130,8 @@ fn flight_recorder_writes_the_window_before_a_fault_and_at_the_end() {
     // Window before the fault: steps 5, 6, 7 (with the fault); at the end: steps 9, 10, 11.
     // Viz messages carry no step of their own but are held with the step they were sent for.
     assert_eq!(steps_of(&got), [5, 6, 7, 9, 10, 11].into());
-    let want: Vec<&Message> = sent
-        .iter()
-        .filter(|(s, _)| [5, 6, 7, 9, 10, 11].contains(s))
-        .map(|(_, m)| m)
-        .collect();
+    let want: Vec<&Message> =
+        sent.iter().filter(|(s, _)| [5, 6, 7, 9, 10, 11].contains(s)).map(|(_, m)| m).collect();
     let got_msgs: Vec<&Message> = got.iter().map(|m| &m.message).collect();
     assert_eq!(got_msgs, want, "the flight window is written in order, complete");
 }
@@ -165,12 +174,17 @@ fn concurrent_senders_all_arrive() {
     let report = rec.finish().expect("finishes");
     assert_eq!(report.writer.messages, 5 * steps);
     assert_eq!(report.writer.per_topic["/dem/occupancy"], steps);
-    assert!(report.writer.file_bytes > 0 && report.writer.message_bytes > report.writer.file_bytes / 2);
+    assert!(
+        report.writer.file_bytes > 0 && report.writer.message_bytes > report.writer.file_bytes / 2
+    );
     let (got, _) = read_messages(&path).expect("log reads");
     assert_eq!(got.len() as u64, 5 * steps);
     // Each sender's messages keep their order.
-    let kin_steps: Vec<u64> =
-        got.iter().filter(|m| m.channel == Channel::Kinematics).filter_map(|m| m.message.step()).collect();
+    let kin_steps: Vec<u64> = got
+        .iter()
+        .filter(|m| m.channel == Channel::Kinematics)
+        .filter_map(|m| m.message.step())
+        .collect();
     assert_eq!(kin_steps, (0..steps).collect::<Vec<_>>());
 }
 
@@ -188,9 +202,50 @@ fn full_disk_is_an_error_not_a_panic() {
         Err(other) => panic!("wrong error {other}"),
         Ok(_) => panic!("writing to /dev/full must fail"),
     }
-    let bad = Recorder::start(Path::new("/nonexistent-dir/run.mcap"), RecorderOptions::default(), &LogHeader::default());
+    let bad = Recorder::start(
+        Path::new("/nonexistent-dir/run.mcap"),
+        RecorderOptions::default(),
+        &LogHeader::default(),
+    );
     let e = bad.err().expect("missing directory is an error");
     assert!(e.to_string().contains("/nonexistent-dir/run.mcap"), "{e}");
+}
+
+#[test]
+fn write_error_mid_run_is_reported_not_a_panic() {
+    // The log is a FIFO whose reader goes away after 4 kB: later writes fail with EPIPE, as a
+    // disk that fills up mid-run fails later writes.
+    let dir = common::test_dir("rec-epipe");
+    let fifo = dir.join("run.mcap");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo runs");
+    assert!(made.success(), "mkfifo failed");
+    let reader_path = fifo.clone();
+    let reader = std::thread::spawn(move || {
+        use std::io::Read;
+        let mut f = std::fs::File::open(&reader_path).expect("fifo opens");
+        let mut buf = [0u8; 4096];
+        f.read_exact(&mut buf).expect("header arrives");
+    });
+    let opts = RecorderOptions {
+        policy: RecordPolicy::All,
+        log: LogOptions { flush_every_steps: 1, ..LogOptions::default() },
+        queue_capacity: 4,
+    };
+    let rec = Recorder::start(&fifo, opts, &header(RecordPolicy::All)).expect("recorder starts");
+    reader.join().expect("reader thread");
+    let mut first_error = None;
+    for step in 0..200 {
+        for m in common::step_messages(step, 40, 5, false) {
+            if let Err(e) = rec.record(step, 0.0, m) {
+                first_error.get_or_insert(e.to_string());
+            }
+        }
+    }
+    let e = rec.finish().expect_err("the broken log is reported at finish");
+    let text = e.to_string();
+    assert!(text.contains("run.mcap") && text.to_lowercase().contains("pipe"), "{text}");
+    let during = first_error.expect("record() reports the failure while the run goes on");
+    assert!(during.to_lowercase().contains("pipe"), "{during}");
 }
 
 #[test]

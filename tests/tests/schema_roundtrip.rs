@@ -86,7 +86,8 @@ fn scalar_non_finite_values_survive() {
     let json = Message::FluidDiagnostics(d.clone()).to_json().expect("encodes");
     let text = String::from_utf8(json.clone()).expect("utf8");
     assert!(text.contains("\"cfl\":\"NaN\""), "{text}");
-    let back: coupler::schema::FluidDiagnostics = decode(Channel::FluidDiagnostics, &json).expect("decodes");
+    let back: coupler::schema::FluidDiagnostics =
+        decode(Channel::FluidDiagnostics, &json).expect("decodes");
     assert!(back.cfl.is_nan());
     assert_eq!(back.ke_j, f64::INFINITY);
     assert_eq!(back.max_div_1_s, f64::NEG_INFINITY);
@@ -108,8 +109,10 @@ fn decode_err(channel: Channel, json: &str) -> (String, String, String) {
 
 #[test]
 fn decode_errors_name_message_and_field() {
-    let good = String::from_utf8(Message::Occupancy(common::occupancy(0, 3, 2)).to_json().expect("encodes"))
-        .expect("utf8");
+    let good = String::from_utf8(
+        Message::Occupancy(common::occupancy(0, 3, 2)).to_json().expect("encodes"),
+    )
+    .expect("utf8");
     // Corrupt the base64 of centre.fraction.
     let mut v: serde_json::Value = serde_json::from_str(&good).expect("json");
     v["centre"]["fraction"] = serde_json::Value::String("not base64!".into());
@@ -127,14 +130,16 @@ fn decode_errors_name_message_and_field() {
     assert_eq!(message, "cosim.StepControl");
     assert!(detail.contains("dt_s"), "{field}: {detail}");
     // Wrong type.
-    let (_, field, _) = decode_err(Channel::Step, r#"{"step":"one","t_s":0.0,"dt_s":1e-3,"n_sub":3}"#);
+    let (_, field, _) =
+        decode_err(Channel::Step, r#"{"step":"one","t_s":0.0,"dt_s":1e-3,"n_sub":3}"#);
     assert_eq!(field, "step");
     // Unknown field (a typo must not pass silently).
     let (_, _, detail) =
         decode_err(Channel::Step, r#"{"step":1,"t_s":0.0,"dt_s":1e-3,"n_sub":3,"dt":1}"#);
     assert!(detail.contains("dt"), "{detail}");
     // Trailing garbage.
-    let (_, field, _) = decode_err(Channel::Step, r#"{"step":1,"t_s":0.0,"dt_s":1e-3,"n_sub":3} x"#);
+    let (_, field, _) =
+        decode_err(Channel::Step, r#"{"step":1,"t_s":0.0,"dt_s":1e-3,"n_sub":3} x"#);
     assert_eq!(field, "(end)");
     // The Display form carries all three.
     let e = Message::decode_json(Channel::Loads, b"{\"step\":1}").expect_err("incomplete");
@@ -154,7 +159,11 @@ fn json_schemas_describe_the_wire() {
     let pos = &k["properties"]["positions_m"];
     assert_eq!(pos["type"], "string");
     assert_eq!(pos["contentEncoding"], "base64");
-    assert!(pos["description"].as_str().is_some_and(|d| d.contains("little-endian") && d.contains("f64")));
+    assert!(
+        pos["description"]
+            .as_str()
+            .is_some_and(|d| d.contains("little-endian") && d.contains("f64"))
+    );
     let ids = &k["properties"]["ids"];
     assert!(ids["description"].as_str().is_some_and(|d| d.contains("u32")));
     let g = serde_json::to_value(Channel::VizGrid.json_schema()).expect("schema is JSON");
@@ -173,8 +182,7 @@ fn schema_version_handshake() {
     assert!(e.to_string().contains("dem side") && e.to_string().contains("9.0.0"), "{e}");
     assert!(check_compatible(Side::Fluid, "banana").is_err());
     // semver: the version constant parses.
-    let parts: Vec<u64> =
-        SCHEMA_VERSION.split('.').map(|p| p.parse().expect("number")).collect();
+    let parts: Vec<u64> = SCHEMA_VERSION.split('.').map(|p| p.parse().expect("number")).collect();
     assert_eq!(parts.len(), 3);
     let _ = schema::MESSAGE_ENCODING;
 }

@@ -14,7 +14,7 @@ use crate::schema::{Channel, ChannelKind};
 /// `every:10`, `flight:50`.
 ///
 /// Step control, handshakes and faults are written under every policy except `off`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RecordPolicy {
     /// Nothing but the header (metadata and scene).
@@ -23,18 +23,13 @@ pub enum RecordPolicy {
     All,
     /// The exchange messages (kinematics, occupancy, loads) of every step: what replay needs.
     /// No diagnostics, no viz. The default.
+    #[default]
     Exchange,
     /// Every message, but only of the steps that are multiples of N (N ≥ 1).
     Every(u64),
     /// Flight recorder: every message of the last K steps (K ≥ 1) is kept in memory and written
     /// when a fault arrives and when the run ends.
     Flight(usize),
-}
-
-impl Default for RecordPolicy {
-    fn default() -> Self {
-        RecordPolicy::Exchange
-    }
 }
 
 impl RecordPolicy {
@@ -47,7 +42,9 @@ impl RecordPolicy {
             RecordPolicy::All | RecordPolicy::Flight(_) => true,
             RecordPolicy::Exchange => always || channel.kind() == ChannelKind::Exchange,
             RecordPolicy::Every(n) => {
-                channel == Channel::Fault || channel == Channel::Hello || step % n.max(1) == 0
+                channel == Channel::Fault
+                    || channel == Channel::Hello
+                    || step.is_multiple_of(n.max(1))
             }
         }
     }

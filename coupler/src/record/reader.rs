@@ -167,7 +167,10 @@ pub fn read_log(
         LinearReaderOptions::default()
             .with_skip_start_magic(true)
             .with_emit_chunks(true)
-            .with_validate_chunk_crcs(true),
+            .with_validate_chunk_crcs(true)
+            // No record is longer than the file: a damaged length (a chunk header a killed
+            // writer never patched claims u64::MAX) is refused instead of overflowing.
+            .with_record_length_limit(usize::try_from(file_bytes).unwrap_or(usize::MAX)),
     );
     let mut state = State::default();
     let mut offset: u64 = 8;
@@ -184,6 +187,9 @@ pub fn read_log(
         };
         match event {
             LinearReadEvent::ReadRequest(need) => {
+                // The request is the length the record claims; a damaged length must not make us
+                // allocate it. Feed at most 1 MiB at a time: the reader asks again for the rest.
+                let need = need.clamp(1, 1 << 20);
                 let n = loop {
                     match source.read(reader.insert(need)) {
                         Ok(n) => break n,
@@ -206,8 +212,8 @@ pub fn read_log(
                     Record::Chunk { header, data } => {
                         // Unpack first, deliver after: a damaged chunk delivers nothing.
                         let mut inner = Vec::new();
-                        let unpacked = mcap::read::ChunkReader::new(header, &data)
-                            .and_then(|records| {
+                        let unpacked =
+                            mcap::read::ChunkReader::new(header, &data).and_then(|records| {
                                 for r in records {
                                     inner.push(r?);
                                 }
@@ -386,18 +392,18 @@ pub struct DecodedMessage {
 pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), CouplerError> {
     let mut out = Vec::new();
     let outcome = read_log(path, |event| {
-        if let LogEvent::Message { channel, sequence, log_time_ns, data } = event {
-            if let Some(c) = Channel::from_topic(&channel.topic) {
-                let message = Message::decode_json(c, data).map_err(|e| match e {
-                    CouplerError::Decode { message, field, detail } => CouplerError::Decode {
-                        message,
-                        field,
-                        detail: format!("{detail} (message sequence {sequence} on {})", channel.topic),
-                    },
-                    other => other,
-                })?;
-                out.push(DecodedMessage { channel: c, log_time_ns, message });
-            }
+        if let LogEvent::Message { channel, sequence, log_time_ns, data } = event
+            && let Some(c) = Channel::from_topic(&channel.topic)
+        {
+            let message = Message::decode_json(c, data).map_err(|e| match e {
+                CouplerError::Decode { message, field, detail } => CouplerError::Decode {
+                    message,
+                    field,
+                    detail: format!("{detail} (message sequence {sequence} on {})", channel.topic),
+                },
+                other => other,
+            })?;
+            out.push(DecodedMessage { channel: c, log_time_ns, message });
         }
         Ok(())
     })?;

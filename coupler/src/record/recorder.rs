@@ -73,6 +73,8 @@ pub struct Record {
     pub message: Message,
 }
 
+// Nearly every command is a Record: boxing it would add an allocation per message.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     Record(Record),
     Flush,
@@ -116,7 +118,12 @@ impl RecorderSender {
 
     /// Sends a message for the log. Returns an error once the recorder has failed (the run may
     /// go on unrecorded or stop: the caller decides).
-    pub fn record(&self, step: u64, t_s: f64, message: impl Into<Message>) -> Result<(), CouplerError> {
+    pub fn record(
+        &self,
+        step: u64,
+        t_s: f64,
+        message: impl Into<Message>,
+    ) -> Result<(), CouplerError> {
         let message = message.into();
         if !self.policy.admits(message.channel(), step) {
             self.shared.filtered.fetch_add(1, Ordering::Relaxed);
@@ -139,10 +146,8 @@ impl RecorderSender {
     }
 
     fn stopped(&self) -> CouplerError {
-        let detail = self
-            .shared
-            .failure()
-            .unwrap_or_else(|| "the recorder thread has stopped".to_string());
+        let detail =
+            self.shared.failure().unwrap_or_else(|| "the recorder thread has stopped".to_string());
         CouplerError::Record { path: self.path.display().to_string(), detail }
     }
 }
@@ -187,7 +192,12 @@ impl Recorder {
     }
 
     /// Sends a message for the log (see [`RecorderSender::record`]).
-    pub fn record(&self, step: u64, t_s: f64, message: impl Into<Message>) -> Result<(), CouplerError> {
+    pub fn record(
+        &self,
+        step: u64,
+        t_s: f64,
+        message: impl Into<Message>,
+    ) -> Result<(), CouplerError> {
         self.sender.record(step, t_s, message)
     }
 
@@ -269,20 +279,20 @@ fn run(
                 }
             }
         };
-        if let Err(e) = r {
-            if failed.is_none() {
-                shared.fail(e.to_string());
-                failed = Some(e);
-            }
+        if let Err(e) = r
+            && failed.is_none()
+        {
+            shared.fail(e.to_string());
+            failed = Some(e);
         }
     }
-    if failed.is_none() {
-        if let Some(ring) = ring.as_mut() {
-            if let Err(e) = drain(&mut writer, ring) {
-                failed = Some(e);
-            }
-            report.flight_evicted = ring.evicted();
+    if failed.is_none()
+        && let Some(ring) = ring.as_mut()
+    {
+        if let Err(e) = drain(&mut writer, ring) {
+            failed = Some(e);
         }
+        report.flight_evicted = ring.evicted();
     }
     let finished = writer.finish();
     if let Some(e) = failed {
@@ -304,7 +314,9 @@ fn handle(
         Some(ring) => {
             let channel = rec.message.channel();
             let t0 = Instant::now();
-            ring.push(channel, rec.step, seconds_to_ns(rec.t_s), |buf| rec.message.encode_json(buf))?;
+            ring.push(channel, rec.step, seconds_to_ns(rec.t_s), |buf| {
+                rec.message.encode_json(buf)
+            })?;
             report.encode_s += t0.elapsed().as_secs_f64();
             if channel == Channel::Fault {
                 drain(writer, ring)?;

@@ -170,12 +170,18 @@ impl LogWriter {
         options: LogOptions,
         header: &LogHeader,
     ) -> Result<LogWriter, CouplerError> {
-        let err = |detail: String| CouplerError::Record { path: path.display().to_string(), detail };
+        let err =
+            |detail: String| CouplerError::Record { path: path.display().to_string(), detail };
         let file = File::create(path).map_err(|e| {
-            err(format!("cannot create the file: {e} (check that the directory exists and is writable)"))
+            err(format!(
+                "cannot create the file: {e} (check that the directory exists and is writable)"
+            ))
         })?;
         let position = Arc::new(AtomicU64::new(0));
-        let sink = CountingFile { inner: BufWriter::with_capacity(1 << 20, file), position: position.clone() };
+        let sink = CountingFile {
+            inner: BufWriter::with_capacity(1 << 20, file),
+            position: position.clone(),
+        };
         let mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(options.zstd_level)
@@ -183,6 +189,10 @@ impl LogWriter {
             // the solvers for cores.
             .compression_threads(0)
             .chunk_size(Some(options.chunk_size_bytes.max(1024)))
+            // Build each chunk in memory and write it whole: with seeking, mcap writes a
+            // placeholder chunk header (lengths u64::MAX) and patches it at the chunk's end, so a
+            // writer killed mid-chunk would leave a record that claims to be 16 EiB long.
+            .disable_seeking(true)
             .profile(PROFILE)
             .library(format!("cosim {}", env!("CARGO_PKG_VERSION")))
             .create(sink)
@@ -252,7 +262,9 @@ impl LogWriter {
         let id = m
             .add_schema(channel.schema_name(), SCHEMA_ENCODING, &schema)
             .and_then(|sid| m.add_channel(sid, channel.topic(), MESSAGE_ENCODING, &meta))
-            .map_err(|e| self.err(format!("cannot add channel {}: {}", channel.topic(), mcap_err(&e))))?;
+            .map_err(|e| {
+                self.err(format!("cannot add channel {}: {}", channel.topic(), mcap_err(&e)))
+            })?;
         self.channel_ids[i] = Some(id);
         Ok(id)
     }
@@ -288,7 +300,9 @@ impl LogWriter {
             publish_time: log_time_ns,
         };
         let r = self.mcap()?.write_to_known_channel(&header, json);
-        r.map_err(|e| self.err(format!("cannot write a message on {}: {}", channel.topic(), mcap_err(&e))))?;
+        r.map_err(|e| {
+            self.err(format!("cannot write a message on {}: {}", channel.topic(), mcap_err(&e)))
+        })?;
         self.sequence = self.sequence.wrapping_add(1);
         self.stats.messages += 1;
         self.stats.message_bytes += json.len() as u64;

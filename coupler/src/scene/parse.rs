@@ -44,18 +44,18 @@ pub(crate) fn parse_scene(text: &str) -> Result<Scene, Vec<SceneProblem>> {
         )]);
     }
     let (root, errors) = DeTable::parse_recoverable(text);
-    if !errors.is_empty() {
-        return Err(errors
-            .iter()
-            .map(|e| {
-                problem_at(
-                    text,
-                    e.span(),
-                    "<toml syntax>",
-                    format!("TOML syntax error: {}", e.message().trim()),
-                )
-            })
-            .collect());
+    // Later syntax errors mostly cascade from the first: report the first, count the rest.
+    if let Some(first) = errors.iter().min_by_key(|e| e.span().map_or(usize::MAX, |s| s.start)) {
+        let more = match errors.len() - 1 {
+            0 => String::new(),
+            n => format!(" ({n} further syntax errors may follow from this one)"),
+        };
+        return Err(vec![problem_at(
+            text,
+            first.span(),
+            "<toml syntax>",
+            format!("TOML syntax error: {}{more}", first.message().trim()),
+        )]);
     }
     let schema = scene_schema();
     let mut walker = Walker { root: &schema, text, out: Vec::new() };

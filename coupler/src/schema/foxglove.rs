@@ -314,7 +314,11 @@ pub fn field_grid(
         cell_size: Vector2 { x: cell_m[0], y: cell_m[1] },
         row_stride: 4 * columns,
         cell_stride: 4,
-        fields: vec![PackedElementField { name: field.to_string(), offset: 0, kind: NUMERIC_FLOAT32 }],
+        fields: vec![PackedElementField {
+            name: field.to_string(),
+            offset: 0,
+            kind: NUMERIC_FLOAT32,
+        }],
         data: Bytes(data),
     })
 }

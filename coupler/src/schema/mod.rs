@@ -332,9 +332,13 @@ impl Message {
 }
 
 /// Decodes one message of type `T` on `channel`, naming the field that failed.
-pub fn decode<T: for<'de> Deserialize<'de>>(channel: Channel, bytes: &[u8]) -> Result<T, CouplerError> {
+pub fn decode<T: for<'de> Deserialize<'de>>(
+    channel: Channel,
+    bytes: &[u8],
+) -> Result<T, CouplerError> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
-    let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| decode_error(channel, e))?;
+    let value: T =
+        serde_path_to_error::deserialize(&mut de).map_err(|e| decode_error(channel, e))?;
     de.end().map_err(|e| CouplerError::Decode {
         message: channel.schema_name().to_string(),
         field: "(end)".to_string(),
@@ -343,7 +347,10 @@ pub fn decode<T: for<'de> Deserialize<'de>>(channel: Channel, bytes: &[u8]) -> R
     Ok(value)
 }
 
-fn decode_error(channel: Channel, e: serde_path_to_error::Error<serde_json::Error>) -> CouplerError {
+fn decode_error(
+    channel: Channel,
+    e: serde_path_to_error::Error<serde_json::Error>,
+) -> CouplerError {
     let path = e.path().to_string();
     CouplerError::Decode {
         message: channel.schema_name().to_string(),

@@ -15,7 +15,12 @@ pub mod stokes_layer;
 pub mod taylor_green;
 pub mod restitution;
 pub mod rolling;
+pub mod energy;
+pub mod lattice_drop;
 pub mod neutral_sphere;
+pub mod comoving_sphere;
+pub mod momentum;
+pub mod tencate;
 
 /// One measured metric of a verification case against its reference.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -96,9 +101,39 @@ pub fn cases() -> Vec<Case> {
             run: rolling::run,
         },
         Case {
+            name: "energy",
+            description: "DEM dense periodic gas without damping or friction: relative energy drift below 1e-6 (1000 spheres, 1e5 steps at Full size)",
+            run: energy::run,
+        },
+        Case {
+            name: "lattice-drop",
+            description: "DEM lattice column settling (physics of peers/liggghts/in.lattice_drop) against LIGGGHTS run in the same check: bed height and mean coordination within 2 %",
+            run: lattice_drop::run,
+        },
+        Case {
             name: "neutral-sphere",
             description: "neutrally buoyant sphere at rest in a quiescent closed box stays at rest: speed < 1e-6 m/s after 1 s",
             run: neutral_sphere::run,
+        },
+        Case {
+            name: "comoving-sphere",
+            description: "sphere moving with a uniform periodic flow stays with it (velocity, position, flow to 1e-9)",
+            run: comoving_sphere::run,
+        },
+        Case {
+            name: "momentum",
+            description: "closed box, sphere in wall contact: eq. 8 handover = exchange momentum change, particle momentum = hydro + contact impulse, to round-off every step",
+            run: momentum::run,
+        },
+        Case {
+            name: "tencate-re1.5",
+            description: "Ten Cate et al. 2002 settling sphere, Re 1.5: peak speed within 3 %, velocity history within 5 % RMS (D/Δ = 8, 12, 16)",
+            run: tencate::run_re1_5,
+        },
+        Case {
+            name: "tencate-re4.1",
+            description: "Ten Cate et al. 2002 settling sphere, Re 4.1: peak speed within 3 %, velocity history within 5 % RMS (D/Δ = 8, 12, 16)",
+            run: tencate::run_re4_1,
         },
     ]
 }

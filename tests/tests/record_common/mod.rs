@@ -54,7 +54,8 @@ pub fn kinematics(step: u64, n: usize) -> ParticleKinematics {
             vel.push(r.range(-0.05, 0.05));
             omega.push(r.range(-3.0, 3.0));
         }
-        let (a, b, c, d) = (r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0));
+        let (a, b, c, d) =
+            (r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0));
         let norm = (a * a + b * b + c * c + d * d).sqrt();
         q.extend_from_slice(&[a / norm, b / norm, c / norm, d / norm]);
     }
@@ -164,8 +165,17 @@ pub fn viz_grid(step: u64) -> Message {
     let (cols, rows) = (16u32, 24u32);
     let values: Vec<f32> = (0..cols * rows).map(|i| (i as f32 * 0.01).sin()).collect();
     Message::VizGrid(
-        field_grid(step as f64 * DT_S, "world", "u_x", [0.0, 0.0, 0.05], [0.00625, 0.00625], cols, rows, &values)
-            .expect("consistent lengths"),
+        field_grid(
+            step as f64 * DT_S,
+            "world",
+            "u_x",
+            [0.0, 0.0, 0.05],
+            [0.00625, 0.00625],
+            cols,
+            rows,
+            &values,
+        )
+        .expect("consistent lengths"),
     )
 }
 
@@ -200,7 +210,11 @@ pub const SCENE: &str = "# synthetic scene for the recording tests\nname = \"rec
 /// Runs `tests/python/check_mcap.py LOG EXPECT` (the PyPI `mcap` and `jsonschema` packages;
 /// with `foxglove_npm`, also node and npm `@foxglove/schemas`) and fails the test on any failed
 /// check, or with an install hint when python3 or a package is missing. Nothing is skipped.
-pub fn run_python_check(log: &std::path::Path, expect: &serde_json::Value, foxglove_npm: Option<&std::path::Path>) {
+pub fn run_python_check(
+    log: &std::path::Path,
+    expect: &serde_json::Value,
+    foxglove_npm: Option<&std::path::Path>,
+) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let script = root.join("python/check_mcap.py");
     let expect_path = log.with_extension("expect.json");

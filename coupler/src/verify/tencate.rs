@@ -1,0 +1,225 @@
+//! Validation `tencate-re1.5`, `tencate-re4.1`: a nylon sphere settling from rest in a closed
+//! box (Ten Cate et al. 2002, Phys. Fluids 14:4012; DESIGN §5) against the measured peak
+//! settling speed (within 3 %) and the digitized velocity history (within 5 % RMS of u_max).
+//!
+//! Set-up: D = 15 mm, ρ_p = 1120 kg/m³, box 100 × 160 × 100 mm (y vertical) with no-slip
+//! walls, centre 127.5 mm above the floor, g = 9.81 m/s²; fluid ρ_f = 970 / 965 kg/m³,
+//! μ_f = 0.373 / 0.212 Pa·s. The box is rounded to whole cells of Δ = D/(D/Δ) (the actual size
+//! is in the metric text). The final approach to the floor ends in a DEM wall contact
+//! (k_n = 50 N/m, e = 0.1: the sphere's submerged weight 3.0 mN squeezes 0.06 mm); the film
+//! lubrication below one cell is not resolved, so the RMS is taken over the digitized points
+//! up to the time the measured gap falls below one cell.
+//!
+//! Reference data: `reference/tencate2002/` (see its SOURCE.md), embedded at compile time.
+
+use std::time::Instant;
+
+use super::{Check, Size};
+use crate::CouplerError;
+use crate::backend::build::{Setup, SphereSpec, build};
+use crate::driver::{Coupling, StepOptions};
+use crate::exchange::Handover;
+use crate::occupancy::OccupancyParams;
+
+const D: f64 = 0.015;
+const RHO_P: f64 = 1120.0;
+
+/// One of the two experimental cases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TenCate {
+    /// Case name.
+    pub name: &'static str,
+    /// Fluid density, kg/m³.
+    pub rho_f: f64,
+    /// Fluid viscosity, Pa·s.
+    pub mu_f: f64,
+    /// Measured peak settling speed, m/s.
+    pub u_max: f64,
+    /// Digitized velocity (t_s, v_m_s) text.
+    velocity_csv: &'static str,
+    /// Digitized gap/D (t_s, gap) text.
+    gap_csv: &'static str,
+}
+
+/// Re 1.5.
+pub const RE1_5: TenCate = TenCate {
+    name: "tencate-re1.5",
+    rho_f: 970.0,
+    mu_f: 0.373,
+    u_max: 0.035986,
+    velocity_csv: include_str!("../../../reference/tencate2002/velocity_Re1_5.csv"),
+    gap_csv: include_str!("../../../reference/tencate2002/gap_over_D_Re1_5.csv"),
+};
+
+/// Re 4.1.
+pub const RE4_1: TenCate = TenCate {
+    name: "tencate-re4.1",
+    rho_f: 965.0,
+    mu_f: 0.212,
+    u_max: 0.05718,
+    velocity_csv: include_str!("../../../reference/tencate2002/velocity_Re4_1.csv"),
+    gap_csv: include_str!("../../../reference/tencate2002/gap_over_D_Re4_1.csv"),
+};
+
+fn parse(csv: &str) -> Vec<(f64, f64)> {
+    csv.lines()
+        .filter_map(|l| {
+            let mut it = l.split(',').map(|x| x.trim().parse::<f64>());
+            match (it.next(), it.next()) {
+                (Some(Ok(t)), Some(Ok(v))) => Some((t, v)),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+fn interp(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let k = series.iter().position(|p| p.0 >= t)?;
+    if k == 0 {
+        return (series[0].0 == t).then_some(series[0].1);
+    }
+    let (a, b) = (series[k - 1], series[k]);
+    Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+}
+
+/// Result of one settling run.
+#[derive(Debug, Clone)]
+pub struct Settling {
+    /// D/Δ.
+    pub d_over_h: f64,
+    /// Cells.
+    pub cells: [usize; 3],
+    /// (t, v_y) of the sphere after every step.
+    pub history: Vec<(f64, f64)>,
+    /// Peak downward speed, m/s.
+    pub peak_m_s: f64,
+    /// Relative peak error against the measured u_max.
+    pub peak_error: f64,
+    /// RMS of (v_sim − v_exp) over the compared digitized points, over u_max.
+    pub rms_error: f64,
+    /// Digitized points compared.
+    pub points: usize,
+    /// Coupling steps.
+    pub steps: u64,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// Runs the settling sphere at `d_over_h` cells per diameter up to `t_end_s` (None: to the
+/// end of the digitized curve).
+pub fn settle(case: &TenCate, d_over_h: f64, t_end_s: Option<f64>, handover: Handover) -> Result<Settling, CouplerError> {
+    let h = D / d_over_h;
+    let cells = [(0.100 / h).round() as usize, (0.160 / h).round() as usize, (0.100 / h).round() as usize];
+    let ext = [cells[0] as f64 * h, cells[1] as f64 * h, cells[2] as f64 * h];
+    let exp_v = parse(case.velocity_csv);
+    let exp_gap = parse(case.gap_csv);
+    let t_data = exp_v.last().map_or(1.0, |p| p.0);
+    let t_end = t_end_s.unwrap_or(t_data).min(t_data);
+    let setup = Setup {
+        cells,
+        spacing_m: h,
+        boundaries: fluid::Boundaries::closed_box(),
+        fluid: fluid::FluidParams {
+            density_kg_m3: case.rho_f,
+            kinematic_viscosity_m2_s: case.mu_f / case.rho_f,
+            gravity_m_s2: [0.0, -9.81, 0.0],
+            ..Default::default()
+        },
+        initial_velocity_m_s: [0.0; 3],
+        spheres: vec![SphereSpec {
+            id: 0,
+            radius_m: 0.5 * D,
+            density_kg_m3: RHO_P,
+            position_m: [0.5 * ext[0], 0.1275, 0.5 * ext[2]],
+            velocity_m_s: [0.0; 3],
+            omega_rad_s: [0.0; 3],
+        }],
+        law: dem::ContactLaw::from_restitution(50.0, 0.1, 0.3, 2.0 / 7.0)?,
+        dem: dem::DemParams::default(),
+        handover,
+        occupancy: OccupancyParams::default(),
+    };
+    let t0 = Instant::now();
+    let (f, d) = build(&setup)?;
+    let mut c = Coupling::start(f, d, StepOptions { dt_max_s: 5e-3, ..Default::default() }, None)?;
+    let mut history = Vec::new();
+    while c.t_s() < t_end * (1.0 - 1e-12) {
+        let dt = c.next_dt(t_end)?;
+        let r = c.step(dt)?;
+        history.push((c.t_s(), r.kinematics.velocities_m_s[1]));
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let peak = history.iter().fold(0.0f64, |m, p| m.max(-p.1));
+    // Compare while the measured gap exceeds one cell (the film below is unresolved).
+    let t_gap = exp_gap.iter().find(|p| p.1 * D < h).map_or(f64::INFINITY, |p| p.0);
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for &(t, v) in &exp_v {
+        if t <= t_end && t <= t_gap && t > 0.0 {
+            if let Some(vs) = interp(&history, t).or_else(|| (t < history.first().map_or(0.0, |p| p.0)).then_some(0.0)) {
+                sum += (vs - v) * (vs - v);
+                n += 1;
+            }
+        }
+    }
+    let rms = if n > 0 { (sum / n as f64).sqrt() / case.u_max } else { f64::NAN };
+    Ok(Settling {
+        d_over_h,
+        cells,
+        peak_m_s: peak,
+        peak_error: (peak - case.u_max) / case.u_max,
+        rms_error: rms,
+        points: n,
+        steps: c.steps(),
+        wall_s,
+        history,
+    })
+}
+
+fn checks(case: &TenCate, size: Size) -> Result<Vec<Check>, CouplerError> {
+    let resolutions: &[f64] = match size {
+        Size::Test => &[6.0],
+        Size::Full => &[8.0, 12.0, 16.0],
+    };
+    let mut out = Vec::new();
+    for &r in resolutions {
+        let s = settle(case, r, None, Handover::Overwrite)?;
+        let (peak_tol, rms_tol) = match size {
+            // D/Δ = 6: what a coarse grid achieves (measured; see the README table).
+            Size::Test => (0.10, 0.10),
+            Size::Full => (0.03, 0.05),
+        };
+        let box_text = format!("{}×{}×{} cells", s.cells[0], s.cells[1], s.cells[2]);
+        out.push(Check {
+            case: case.name.into(),
+            metric: format!("relative peak settling speed error, D/Δ = {r} ({box_text}, {} steps)", s.steps),
+            value: s.peak_error,
+            reference: 0.0,
+            tolerance: peak_tol,
+            unit: "1".into(),
+            pass: s.peak_error.abs() <= peak_tol,
+            wall_s: s.wall_s,
+        });
+        out.push(Check {
+            case: case.name.into(),
+            metric: format!("RMS velocity error over u_max, D/Δ = {r} ({} digitized points)", s.points),
+            value: s.rms_error,
+            reference: 0.0,
+            tolerance: rms_tol,
+            unit: "1".into(),
+            pass: s.rms_error <= rms_tol,
+            wall_s: s.wall_s,
+        });
+    }
+    Ok(out)
+}
+
+/// Runs `tencate-re1.5`.
+pub fn run_re1_5(size: Size) -> Result<Vec<Check>, CouplerError> {
+    checks(&RE1_5, size)
+}
+
+/// Runs `tencate-re4.1`.
+pub fn run_re4_1(size: Size) -> Result<Vec<Check>, CouplerError> {
+    checks(&RE4_1, size)
+}

@@ -1,0 +1,223 @@
+//! Broken scenes through the real `cosim scene check`: each mistake must exit with status 2,
+//! name the field (or the file and position) in the message, and never panic.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// A minimal valid scene (a particle-free closed box) that each case breaks in one way.
+const BASE: &str = r#"
+name = "base"
+[physics]
+fluid = true
+turbulence = false
+contacts = false
+gravity = true
+recording = false
+[domain]
+cell_size_m = 0.01
+cells = [8, 8, 8]
+[fluid]
+density_kg_m3 = 1000.0
+viscosity_pa_s = 1.0e-3
+[coupling]
+duration_s = 1.0
+"#;
+
+/// BASE with an explicit particle list appended.
+fn with_particles(extra: &str) -> String {
+    format!("{}\n{extra}", BASE.replace("contacts = false", "contacts = true"))
+}
+
+fn scratch(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cosim-scene-broken-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir is writable");
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("temp file is writable");
+    path
+}
+
+/// Runs `cosim scene check PATH`; returns (status, stdout, stderr).
+fn check(path: &std::path::Path) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(["scene", "check"])
+        .arg(path)
+        .output()
+        .expect("cosim runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn expect_invalid(name: &str, text: &str, must_contain: &[&str]) {
+    let path = scratch(&format!("{name}.toml"), text);
+    let (code, stdout, stderr) = check(&path);
+    println!("--- {name}: exit {code}\n{stderr}");
+    assert_eq!(code, 2, "{name}: expected exit 2, stdout:\n{stdout}\nstderr:\n{stderr}");
+    assert!(!stderr.contains("panicked"), "{name}: cosim panicked:\n{stderr}");
+    assert!(!stdout.starts_with("ok"), "{name}: printed ok for an invalid scene");
+    for m in must_contain {
+        assert!(stderr.contains(m), "{name}: message lacks {m:?}:\n{stderr}");
+    }
+}
+
+#[test]
+fn base_scene_is_valid() {
+    let path = scratch("base.toml", BASE);
+    let (code, stdout, stderr) = check(&path);
+    assert_eq!(code, 0, "base scene must be valid:\n{stdout}\n{stderr}");
+    assert!(stdout.starts_with("ok"), "{stdout}");
+}
+
+#[test]
+fn malformed_toml_reports_line_and_column() {
+    let text = BASE.replace("cells = [8, 8, 8]", "cells = [8, 8, 8");
+    expect_invalid("malformed", &text, &["TOML syntax error", "line "]);
+}
+
+#[test]
+fn empty_file() {
+    expect_invalid("empty", "", &["empty"]);
+}
+
+#[test]
+fn missing_file() {
+    let path = std::env::temp_dir().join("cosim-no-such-dir/no-such-scene.toml");
+    let (code, _, stderr) = check(&path);
+    println!("{stderr}");
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("no-such-scene.toml") && !stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn unknown_name_is_not_a_scene() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(["scene", "check", "sheet-flw"])
+        .output()
+        .expect("cosim runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("sheet-flow-quick"), "lists the embedded scenes: {stderr}");
+}
+
+#[test]
+fn unknown_key_names_path_and_allowed_keys() {
+    let text = BASE.replace("cell_size_m = 0.01", "cell_size = 0.01");
+    expect_invalid(
+        "unknown-key",
+        &text,
+        &["domain.cell_size", "allowed keys in [domain]", "cell_size_m", "did you mean"],
+    );
+}
+
+#[test]
+fn wrong_type() {
+    let text = BASE.replace("density_kg_m3 = 1000.0", "density_kg_m3 = \"water\"");
+    expect_invalid("wrong-type", &text, &["fluid.density_kg_m3", "must be a number"]);
+}
+
+#[test]
+fn negative_viscosity() {
+    let text = BASE.replace("viscosity_pa_s = 1.0e-3", "viscosity_pa_s = -1.0e-3");
+    expect_invalid("negative-viscosity", &text, &["fluid.viscosity_pa_s", "-0.001", "> 0"]);
+}
+
+#[test]
+fn grid_too_coarse() {
+    let text = with_particles(
+        "[[particles.list]]\nid = 1\ndiameter_m = 0.02\ndensity_kg_m3 = 1100.0\nposition_m = [0.04, 0.04, 0.04]\n",
+    );
+    expect_invalid(
+        "grid-too-coarse",
+        &text,
+        &["domain.cell_size_m", "grid too coarse", "spans 2.0 cells", "at least 4"],
+    );
+}
+
+#[test]
+fn overlapping_particles_named_by_id() {
+    let text = with_particles(
+        "[[particles.list]]\nid = 7\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.03, 0.03, 0.04]\n\
+         [[particles.list]]\nid = 9\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.05, 0.03, 0.04]\n",
+    );
+    expect_invalid("overlap", &text, &["particles 7 and 9 overlap", "particles.list[1].position_m"]);
+}
+
+#[test]
+fn particle_outside_domain() {
+    let text = with_particles(
+        "[[particles.list]]\nid = 3\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.04, 0.01, 0.04]\n",
+    );
+    expect_invalid("outside", &text, &["particles.list[0].position_m[1]", "particle 3", "outside"]);
+}
+
+#[test]
+fn impossible_time_steps() {
+    let text = BASE.replace("duration_s = 1.0", "duration_s = 1.0\ndt_min_s = 0.01\ndt_max_s = 0.001");
+    expect_invalid("dt", &text, &["coupling.dt_min_s", "larger than coupling.dt_max_s"]);
+}
+
+#[test]
+fn time_step_below_viscous_limit() {
+    // ν = 1 m²/s on Δ = 1 cm: Δ²/(6ν) ≈ 1.7e-5 s, below dt_min_s = 1e-4 s.
+    let text = BASE
+        .replace("viscosity_pa_s = 1.0e-3", "viscosity_pa_s = 1000.0")
+        .replace("duration_s = 1.0", "duration_s = 1.0\ndt_min_s = 1.0e-4");
+    expect_invalid("viscous", &text, &["coupling.dt_min_s", "impossible time step", "viscous"]);
+}
+
+#[test]
+fn bad_boundary_name() {
+    let text = BASE.replace("[fluid]", "[domain.boundary]\nx_min = \"wall\"\n[fluid]");
+    expect_invalid(
+        "boundary-name",
+        &text,
+        &["domain.boundary.x_min", "\"wall\"", "\"periodic\"", "\"no_slip\"", "\"free_slip\""],
+    );
+}
+
+#[test]
+fn half_periodic_axis() {
+    let text = BASE.replace("[fluid]", "[domain.boundary]\nz_min = \"periodic\"\n[fluid]");
+    expect_invalid("half-periodic", &text, &["domain.boundary.z_max", "both"]);
+}
+
+#[test]
+fn shields_and_amplitude_both_given() {
+    let text = BASE.replace("[fluid]", "[forcing.oscillatory]\nperiod_s = 5.0\nvelocity_amplitude_m_s = 0.5\nshields_number = 0.3\n[fluid]")
+        .replace("[physics]", "[physics]\noscillatory = true")
+        .replace("[domain]", "[domain.boundary]\nx_min = \"periodic\"\nx_max = \"periodic\"\n[domain]");
+    expect_invalid("shields-both", &text, &["forcing.oscillatory.shields_number", "exactly one"]);
+}
+
+#[test]
+fn every_error_is_reported_at_once() {
+    let text = BASE
+        .replace("viscosity_pa_s = 1.0e-3", "viscosity_pa_s = -1.0")
+        .replace("density_kg_m3 = 1000.0", "density_kg_m3 = 0.0")
+        .replace("duration_s = 1.0", "duration_s = 1.0\ncfl = 3.0");
+    expect_invalid(
+        "many",
+        &text,
+        &["3 problems", "fluid.viscosity_pa_s", "fluid.density_kg_m3", "coupling.cfl"],
+    );
+    let text = BASE.replace("cell_size_m", "cellsize_m").replace("duration_s", "duratoin_s");
+    expect_invalid("many-keys", &text, &["domain.cellsize_m", "coupling.duratoin_s", "missing required key `cell_size_m`"]);
+}
+
+#[test]
+fn integer_field_given_a_float() {
+    let text = BASE.replace("cells = [8, 8, 8]", "cells = [8, 8.5, 8]");
+    expect_invalid("float-int", &text, &["domain.cells[1]", "must be an integer"]);
+}
+
+#[test]
+fn fixed_substeps_above_stable_limit() {
+    let text = with_particles(
+        "[[particles.list]]\nid = 1\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.04, 0.04, 0.04]\n",
+    )
+    .replace("duration_s = 1.0", "duration_s = 1.0\nsubstep_policy = \"fixed\"\nsubstep_count = 1")
+    .replace("[coupling]", "[dem]\nnormal_stiffness_n_m = 1.0e6\n[coupling]");
+    expect_invalid("fixed-substeps", &text, &["coupling.substep_count", "stable limit", "at least"]);
+}

@@ -1,0 +1,142 @@
+//! Fluid benchmark: ns per cell per pressure projection (RK3 step / 3) and the Poisson share,
+//! for sheet-flow and closed-box boundaries, constant and variable density, 1 and 2 threads;
+//! plus a STREAM-like triad and the ratio of the measured cost to the bandwidth floor.
+//!
+//! Run: `cargo bench -p fluid` (64³, 128³, 256×128×256) or `FLUID_BENCH_QUICK=1 cargo bench -p
+//! fluid` (32³, 64³). Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and
+//! H_prev and write u, v, w, H and p once: 17 doubles = 136 bytes per cell (the Poisson
+//! transposes and FFT passes come on top).
+
+use std::time::Instant;
+
+use fluid::{Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid};
+use rayon::prelude::*;
+
+const FLOOR_BYTES_PER_CELL: f64 = 136.0;
+
+fn triad_gb_s(threads: usize, n: usize) -> f64 {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+    pool.install(|| {
+        let mut a = vec![0.0_f64; n];
+        let b = vec![1.0_f64; n];
+        let c = vec![2.0_f64; n];
+        let mut best = f64::INFINITY;
+        for rep in 0..5 {
+            let s = 1.0 + rep as f64 * 1e-3;
+            let t = Instant::now();
+            a.par_chunks_mut(1 << 16)
+                .zip(b.par_chunks(1 << 16).zip(c.par_chunks(1 << 16)))
+                .for_each(|(a, (b, c))| {
+                    for i in 0..a.len() {
+                        a[i] = b[i] + s * c[i];
+                    }
+                });
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        std::hint::black_box(&a);
+        24.0 * n as f64 / best / 1e9
+    })
+}
+
+struct Result {
+    ns_per_cell_projection: f64,
+    poisson_share: f64,
+    /// Shares of momentum, pressure (incl. Poisson), diagnostics.
+    shares: [f64; 3],
+}
+
+fn bench(n: [usize; 3], bounds: Boundaries, variable: bool, threads: usize, steps: usize) -> Result {
+    let grid = Grid::new(n, 1e-3, [0.0; 3]).expect("grid");
+    let params = FluidParams { threads, ..FluidParams::default() };
+    let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");
+    let mut state = FluidState::at_rest(&grid, 1000.0);
+    let l = grid.extent_m();
+    state.velocity_m_s.set_from(&grid, |a, x| {
+        let (sx, sy, sz) = (
+            (2.0 * std::f64::consts::PI * x[0] / l[0]).sin(),
+            (std::f64::consts::PI * x[1] / l[1]).sin(),
+            (2.0 * std::f64::consts::PI * x[2] / l[2]).cos(),
+        );
+        0.01 * match a.index() {
+            0 => sx * sy * sz,
+            1 => sy * sz * sz,
+            _ => sx * sx * sy,
+        }
+    });
+    if variable {
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                for i in 0..n[0] {
+                    let c = grid.cell_centre_m(i, j, k);
+                    let r2: f64 = (0..3).map(|a| (c[a] - 0.5 * l[a]).powi(2)).sum();
+                    if r2 < (0.2 * l[1]).powi(2) {
+                        state.density_kg_m3[grid.index(i, j, k)] = 1318.0;
+                    }
+                }
+            }
+        }
+    }
+    let force = FaceField::zeros(&grid);
+    let dt = 0.5 * solver.stable_dt(&state);
+    solver.step(&mut state, &force, dt).expect("warm-up step");
+    let (mut total, mut poisson) = (0.0, 0.0);
+    let mut shares = [0.0; 3];
+    for _ in 0..steps {
+        let dt = 0.5 * solver.stable_dt(&state);
+        let d = solver.step(&mut state, &force, dt).expect("step");
+        total += d.timings.total_s;
+        poisson += d.timings.poisson_s;
+        shares[0] += d.timings.momentum_s + d.timings.sgs_s;
+        shares[1] += d.timings.pressure_s;
+        shares[2] += d.timings.diagnostics_s;
+    }
+    for s in &mut shares {
+        *s /= total;
+    }
+    Result {
+        ns_per_cell_projection: total * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
+        poisson_share: poisson / total,
+        shares,
+    }
+}
+
+fn main() {
+    let quick = std::env::var("FLUID_BENCH_QUICK").is_ok() || std::env::args().any(|a| a == "--quick");
+    let sizes: Vec<[usize; 3]> =
+        if quick { vec![[32; 3], [64; 3]] } else { vec![[64; 3], [128; 3], [256, 128, 256]] };
+    let triad_n = if quick { 1 << 24 } else { 1 << 26 };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("machine: {cores} hardware threads; fluid benchmark (RK3, explicit viscosity, Dodd-Ferrante for variable density)");
+    let bw: Vec<f64> = [1, 2].iter().map(|&t| triad_gb_s(t, triad_n)).collect();
+    println!("STREAM-like triad a = b + s c, {} MB per array: 1 thread {:.1} GB/s, 2 threads {:.1} GB/s", triad_n * 8 >> 20, bw[0], bw[1]);
+    println!("bandwidth floor counted: {FLOOR_BYTES_PER_CELL} bytes/cell/projection");
+    println!();
+    println!("| boundaries | cells | density | threads | ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | cost/floor |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for n in &sizes {
+        let cells = n[0] * n[1] * n[2];
+        let steps = (2.0e7 / cells as f64).clamp(2.0, 20.0) as usize;
+        for (bname, b) in [("sheet flow", Boundaries::sheet_flow()), ("closed box", Boundaries::closed_box())] {
+            for variable in [false, true] {
+                for (ti, threads) in [1usize, 2].into_iter().enumerate() {
+                    let r = bench(*n, b, variable, threads, steps);
+                    let floor = FLOOR_BYTES_PER_CELL / bw[ti];
+                    println!(
+                        "| {bname} | {}x{}x{} | {} | {threads} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
+                        n[0],
+                        n[1],
+                        n[2],
+                        if variable { "variable (1.318)" } else { "constant" },
+                        r.ns_per_cell_projection,
+                        100.0 * r.poisson_share,
+                        100.0 * r.shares[0],
+                        100.0 * r.shares[1],
+                        100.0 * r.shares[2],
+                        floor,
+                        r.ns_per_cell_projection / floor
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,15 @@
+//! A dense periodic gas of 250 spheres (solid fraction 0.3) with linear springs, no damping and
+//! no friction, run for 2e4 velocity-Verlet steps: relative energy drift below 1e-6 and
+//! excursions below 1e-4 (symplectic integration of a conservative system; DESIGN.md §5).
+//! `cosim verify energy` runs the full 1000 spheres × 1e5 steps.
+
+use coupler::verify::{Size, energy};
+
+#[test]
+fn dense_gas_conserves_energy() {
+    let checks = energy::run(Size::Test).expect("case runs");
+    for c in &checks {
+        println!("{} = {:e} (reference {:e}, tolerance {:e}) {}", c.metric, c.value, c.reference, c.tolerance, if c.pass { "PASS" } else { "FAIL" });
+    }
+    assert!(checks.iter().all(|c| c.pass), "failed checks: {:?}", checks.iter().filter(|c| !c.pass).collect::<Vec<_>>());
+}
