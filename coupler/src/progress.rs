@@ -86,7 +86,8 @@ impl Progress {
     fn status(&self, time_s: f64, steps: u64) -> (String, f64) {
         let wall = self.started.elapsed().as_secs_f64();
         let rate = if wall > 0.0 { steps as f64 / wall } else { 0.0 };
-        let frac = if self.end_time_s > 0.0 { (time_s / self.end_time_s).clamp(0.0, 1.0) } else { 0.0 };
+        let frac =
+            if self.end_time_s > 0.0 { (time_s / self.end_time_s).clamp(0.0, 1.0) } else { 0.0 };
         let eta = if frac > 0.0 { wall * (1.0 - frac) / frac } else { f64::NAN };
         (
             format!(

@@ -141,7 +141,11 @@ fn overlapping_particles_named_by_id() {
         "[[particles.list]]\nid = 7\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.03, 0.03, 0.04]\n\
          [[particles.list]]\nid = 9\ndiameter_m = 0.04\ndensity_kg_m3 = 1100.0\nposition_m = [0.05, 0.03, 0.04]\n",
     );
-    expect_invalid("overlap", &text, &["particles 7 and 9 overlap", "particles.list[1].position_m"]);
+    expect_invalid(
+        "overlap",
+        &text,
+        &["particles 7 and 9 overlap", "particles.list[1].position_m"],
+    );
 }
 
 #[test]
@@ -154,7 +158,8 @@ fn particle_outside_domain() {
 
 #[test]
 fn impossible_time_steps() {
-    let text = BASE.replace("duration_s = 1.0", "duration_s = 1.0\ndt_min_s = 0.01\ndt_max_s = 0.001");
+    let text =
+        BASE.replace("duration_s = 1.0", "duration_s = 1.0\ndt_min_s = 0.01\ndt_max_s = 0.001");
     expect_invalid("dt", &text, &["coupling.dt_min_s", "larger than coupling.dt_max_s"]);
 }
 
@@ -203,7 +208,11 @@ fn every_error_is_reported_at_once() {
         &["3 problems", "fluid.viscosity_pa_s", "fluid.density_kg_m3", "coupling.cfl"],
     );
     let text = BASE.replace("cell_size_m", "cellsize_m").replace("duration_s", "duratoin_s");
-    expect_invalid("many-keys", &text, &["domain.cellsize_m", "coupling.duratoin_s", "missing required key `cell_size_m`"]);
+    expect_invalid(
+        "many-keys",
+        &text,
+        &["domain.cellsize_m", "coupling.duratoin_s", "missing required key `cell_size_m`"],
+    );
 }
 
 #[test]
@@ -219,5 +228,9 @@ fn fixed_substeps_above_stable_limit() {
     )
     .replace("duration_s = 1.0", "duration_s = 1.0\nsubstep_policy = \"fixed\"\nsubstep_count = 1")
     .replace("[coupling]", "[dem]\nnormal_stiffness_n_m = 1.0e6\n[coupling]");
-    expect_invalid("fixed-substeps", &text, &["coupling.substep_count", "stable limit", "at least"]);
+    expect_invalid(
+        "fixed-substeps",
+        &text,
+        &["coupling.substep_count", "stable limit", "at least"],
+    );
 }

@@ -34,8 +34,8 @@ pub(crate) struct Body<'a> {
 fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64, r_eff: f64, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> (Vec3, f64) {
     let c = law.coeffs(delta, m_eff, r_eff);
     let vn = vrel.dot(&n);
-    let phi = if dt_band > 0.0 && law.is_linear() { (0.5 + delta / (vn.abs() * dt_band)).min(1.0) } else { 1.0 };
-    let fn_mag = c.k_n * delta - c.c_n * vn * phi;
+    let (phi, delta_eff) = if dt_band > 0.0 && law.is_linear() { onset_weights(delta, vn, dt_band) } else { (1.0, delta) };
+    let fn_mag = c.k_n * delta_eff - c.c_n * vn * phi;
     let vt = vrel - n * vn;
     // Rotate the history into the current tangent plane, keeping its length.
     let x_old2 = xi.norm_squared();
@@ -76,17 +76,35 @@ fn rolling_torque(law: &ContactLaw, wa: &Vec3, wb: &Vec3, r_eff: f64, fn_abs: f6
     }
 }
 
-/// Dashpot force of a pair just outside contact (|gap| < |v_n|Δt/2), the other half of the
-/// onset/release quadrature (see `cundall_strack`). `n` from first to second, `vn` normal
-/// relative velocity, `gap` > 0.
+/// Step-averaged weights of a linear contact whose overlap moves at rate |v_n| across δ = 0
+/// during the kick interval [t_n − Δt/2, t_n + Δt/2] (δ linear in t): the fraction φ of the
+/// interval in contact (weights the dashpot, which jumps at δ = 0) and the interval mean of
+/// max(δ, 0) (replaces δ in the spring, whose slope jumps at δ = 0). Away from the band
+/// |δ| < |v_n|Δt/2 they are (1, δ). Both make the impulse of onset and release exact for linear
+/// δ(t), so the restitution and energy errors become second order and third order in Δt.
+#[inline(always)]
+fn onset_weights(delta: f64, vn: f64, dt: f64) -> (f64, f64) {
+    let b = 0.5 * vn.abs() * dt;
+    if delta >= b {
+        (1.0, delta)
+    } else if delta <= -b {
+        (0.0, 0.0)
+    } else {
+        let s = delta + b;
+        (s / (2.0 * b), s * s / (4.0 * b))
+    }
+}
+
+/// Force of a pair just outside contact (gap < |v_n|Δt/2), the other half of the onset/release
+/// quadrature (see `onset_weights`). `n` from first to second, `vn` normal relative velocity.
 #[inline(always)]
 fn release_band(law: &ContactLaw, n: Vec3, gap: f64, vn: f64, m_eff: f64, r_eff: f64, dt_band: f64) -> Option<Vec3> {
     if dt_band <= 0.0 || !law.is_linear() || gap >= 0.5 * vn.abs() * dt_band {
         return None;
     }
     let c = law.coeffs(0.0, m_eff, r_eff);
-    let phi = 0.5 - gap / (vn.abs() * dt_band);
-    Some(n * (-c.c_n * vn * phi))
+    let (phi, delta_eff) = onset_weights(-gap, vn, dt_band);
+    Some(n * (c.k_n * delta_eff - c.c_n * vn * phi))
 }
 
 /// Ball–ball contact; `d` = x_b − x_a (minimum image).

@@ -125,6 +125,35 @@ impl Particles {
         self.id.iter().position(|&x| x == id)
     }
 
+    /// Removes the particles for which `keep(slot)` is false; returns their ids. The contact
+    /// history is reset (the neighbour list is rebuilt on the next step).
+    pub fn retain(&mut self, keep: impl Fn(usize) -> bool) -> Vec<u64> {
+        let keep_v: Vec<bool> = (0..self.len()).map(&keep).collect();
+        let removed: Vec<u64> = (0..self.len()).filter(|&i| !keep_v[i]).map(|i| self.id[i]).collect();
+        if removed.is_empty() {
+            return removed;
+        }
+        fn filt<T: Clone>(v: &mut Vec<T>, k: &[bool]) {
+            let mut i = 0;
+            v.retain(|_| {
+                i += 1;
+                k[i - 1]
+            });
+        }
+        filt(&mut self.id, &keep_v);
+        filt(&mut self.class, &keep_v);
+        filt(&mut self.shape, &keep_v);
+        filt(&mut self.radius_m, &keep_v);
+        filt(&mut self.mass_kg, &keep_v);
+        filt(&mut self.inertia_kg_m2, &keep_v);
+        filt(&mut self.position_m, &keep_v);
+        filt(&mut self.velocity_m_s, &keep_v);
+        filt(&mut self.omega_rad_s, &keep_v);
+        filt(&mut self.orientation, &keep_v);
+        self.contacts = ContactState::default();
+        removed
+    }
+
     /// Reorders the slots along a cell-major space-filling order (cells of `cell_m`) so that
     /// neighbours are near in memory; ids are unchanged. Contact history is carried over.
     pub fn sort_spatially(&mut self, min_m: &Vec3, cell_m: f64) {

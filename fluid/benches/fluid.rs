@@ -45,7 +45,13 @@ struct Result {
     shares: [f64; 3],
 }
 
-fn bench(n: [usize; 3], bounds: Boundaries, variable: bool, threads: usize, steps: usize) -> Result {
+fn bench(
+    n: [usize; 3],
+    bounds: Boundaries,
+    variable: bool,
+    threads: usize,
+    steps: usize,
+) -> Result {
     let grid = Grid::new(n, 1e-3, [0.0; 3]).expect("grid");
     let params = FluidParams { threads, ..FluidParams::default() };
     let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");
@@ -101,22 +107,34 @@ fn bench(n: [usize; 3], bounds: Boundaries, variable: bool, threads: usize, step
 }
 
 fn main() {
-    let quick = std::env::var("FLUID_BENCH_QUICK").is_ok() || std::env::args().any(|a| a == "--quick");
+    let quick =
+        std::env::var("FLUID_BENCH_QUICK").is_ok() || std::env::args().any(|a| a == "--quick");
     let sizes: Vec<[usize; 3]> =
         if quick { vec![[32; 3], [64; 3]] } else { vec![[64; 3], [128; 3], [256, 128, 256]] };
     let triad_n = if quick { 1 << 24 } else { 1 << 26 };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!("machine: {cores} hardware threads; fluid benchmark (RK3, explicit viscosity, Dodd-Ferrante for variable density)");
+    println!(
+        "machine: {cores} hardware threads; fluid benchmark (RK3, explicit viscosity, Dodd-Ferrante for variable density)"
+    );
     let bw: Vec<f64> = [1, 2].iter().map(|&t| triad_gb_s(t, triad_n)).collect();
-    println!("STREAM-like triad a = b + s c, {} MB per array: 1 thread {:.1} GB/s, 2 threads {:.1} GB/s", triad_n * 8 >> 20, bw[0], bw[1]);
+    println!(
+        "STREAM-like triad a = b + s c, {} MB per array: 1 thread {:.1} GB/s, 2 threads {:.1} GB/s",
+        (triad_n * 8) >> 20,
+        bw[0],
+        bw[1]
+    );
     println!("bandwidth floor counted: {FLOOR_BYTES_PER_CELL} bytes/cell/projection");
     println!();
-    println!("| boundaries | cells | density | threads | ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | cost/floor |");
+    println!(
+        "| boundaries | cells | density | threads | ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | cost/floor |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|");
     for n in &sizes {
         let cells = n[0] * n[1] * n[2];
         let steps = (2.0e7 / cells as f64).clamp(2.0, 20.0) as usize;
-        for (bname, b) in [("sheet flow", Boundaries::sheet_flow()), ("closed box", Boundaries::closed_box())] {
+        for (bname, b) in
+            [("sheet flow", Boundaries::sheet_flow()), ("closed box", Boundaries::closed_box())]
+        {
             for variable in [false, true] {
                 for (ti, threads) in [1usize, 2].into_iter().enumerate() {
                     let r = bench(*n, b, variable, threads, steps);

@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use crate::grid::{Axis, BoundaryKind, Boundaries, Grid};
+use crate::grid::{Axis, Boundaries, BoundaryKind, Grid};
 
 /// What a ghost value is, relative to the first interior value.
 #[derive(Clone, Copy)]

@@ -18,7 +18,9 @@ pub enum FluidError {
         reason: String,
     },
     /// A field array does not have the length of the grid's padded layout.
-    #[error("{field} has {found} entries but the grid needs {expected} (padded (nx+2)(ny+2)(nz+2) layout, see fluid::grid)")]
+    #[error(
+        "{field} has {found} entries but the grid needs {expected} (padded (nx+2)(ny+2)(nz+2) layout, see fluid::grid)"
+    )]
     SizeMismatch {
         /// Name of the field.
         field: String,
@@ -40,7 +42,9 @@ pub enum FluidError {
         reason: String,
     },
     /// The iterative pressure solve did not reach its tolerance.
-    #[error("pressure CG did not converge: relative residual {residual:e} after {iterations} iterations (tolerance {tolerance:e}); raise max_iterations or use DoddFerrante")]
+    #[error(
+        "pressure CG did not converge: relative residual {residual:e} after {iterations} iterations (tolerance {tolerance:e}); raise max_iterations or use DoddFerrante"
+    )]
     PressureNotConverged {
         /// Iterations done.
         iterations: usize,

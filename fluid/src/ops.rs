@@ -32,11 +32,13 @@ pub fn divergence_into_b(g: &Grid, vel: &FaceField, factor: f64, b: &mut [f64]) 
     let [u, v, w] = [&vel.c[0], &vel.c[1], &vel.c[2]];
     b.par_chunks_mut(nx * nz).enumerate().for_each(|(j, plane)| {
         for k in 0..nz {
-            let row = &mut plane[k * nx..][..nx];
-            let base = g.index(0, j, k);
+            let out = &mut plane[k * nx..][..nx];
+            let c = g.index(0, j, k);
+            let (u0, u1) = (&u[c..c + nx], &u[c + 1..c + 1 + nx]);
+            let (v0, v1) = (&v[c..c + nx], &v[c + s[1]..c + s[1] + nx]);
+            let (w0, w1) = (&w[c..c + nx], &w[c + s[2]..c + s[2] + nx]);
             for i in 0..nx {
-                let c = base + i;
-                row[i] = f * (u[c + 1] - u[c] + v[c + s[1]] - v[c] + w[c + s[2]] - w[c]);
+                out[i] = f * (u1[i] - u0[i] + v1[i] - v0[i] + w1[i] - w0[i]);
             }
         }
     });
@@ -55,69 +57,134 @@ pub fn face_ranges(g: &Grid, b: &Boundaries, comp: usize) -> [(usize, usize); 3]
     r
 }
 
-/// u_c −= coef·β_face·∂p/∂x_c (+ coef·(β_face − β0)·∂p̂/∂x_c when `phat` is given, with β0
-/// replacing β_face in the first term: the Dodd–Ferrante correction). With `beta0 = None` the
-/// first term uses β_face.
+/// β = 1/ρ̄_face on every face (ρ̄_face the mean of the two cells), all three components.
+pub fn face_beta(g: &Grid, rho: &[f64], beta: &mut FaceField) {
+    let s = g.strides();
+    for c in 0..3 {
+        let o = s[c];
+        beta.c[c][o..].par_chunks_mut(s[2]).enumerate().for_each(|(n, chunk)| {
+            let st = n * s[2];
+            let (r0, r1) = (&rho[st + o..st + o + chunk.len()], &rho[st..st + chunk.len()]);
+            for i in 0..chunk.len() {
+                chunk[i] = 2.0 / (r0[i] + r1[i]);
+            }
+        });
+    }
+}
+
+/// How the velocity correction weights the pressure gradient.
+#[derive(Clone, Copy)]
+pub enum Correction<'a> {
+    /// u −= coef·β0·∇p (uniform density).
+    Uniform {
+        /// 1/ρ.
+        beta0: f64,
+    },
+    /// u −= coef·β_face·∇p (exact variable-density projection).
+    Variable {
+        /// 1/ρ̄ at the faces.
+        beta: &'a FaceField,
+    },
+    /// Dodd–Ferrante: u −= coef·(β0∇p + (β_face − β0)∇p̂).
+    Split {
+        /// 1/min ρ̄.
+        beta0: f64,
+        /// 1/ρ̄ at the faces.
+        beta: &'a FaceField,
+        /// Extrapolated pressure p̂.
+        phat: &'a [f64],
+    },
+}
+
+/// u_c −= coef·(weighted ∂p/∂x_c) at every unknown face (wall faces stay 0).
 pub fn correct_velocity(
     g: &Grid,
     b: &Boundaries,
     vel: &mut FaceField,
-    rho: &[f64],
     p: &[f64],
     coef: f64,
-    beta0: Option<f64>,
-    phat: Option<&[f64]>,
+    how: Correction<'_>,
 ) {
     let s = g.strides();
-    let inv_dx = 1.0 / g.dx_m;
+    let k = coef / g.dx_m;
     for comp in 0..3 {
         let r = face_ranges(g, b, comp);
         let off = s[comp];
+        let len = r[0].1 - r[0].0;
         vel.c[comp].par_chunks_mut(s[2]).enumerate().for_each(|(kp, plane)| {
             if kp < r[2].0 || kp >= r[2].1 {
                 return;
             }
             let pk = kp * s[2];
             for jp in r[1].0..r[1].1 {
-                for ip in r[0].0..r[0].1 {
-                    let l = ip + jp * s[1];
-                    let c = pk + l;
-                    let dp = (p[c] - p[c - off]) * inv_dx;
-                    let bf = 2.0 / (rho[c] + rho[c - off]);
-                    plane[l] -= match (beta0, phat) {
-                        (Some(b0), Some(ph)) => {
-                            coef * (b0 * dp + (bf - b0) * (ph[c] - ph[c - off]) * inv_dx)
+                let lo = jp * s[1] + r[0].0;
+                let c = pk + lo;
+                let out = &mut plane[lo..lo + len];
+                let (pc, pm) = (&p[c..c + len], &p[c - off..c - off + len]);
+                match how {
+                    Correction::Uniform { beta0 } => {
+                        let kb = k * beta0;
+                        for i in 0..len {
+                            out[i] -= kb * (pc[i] - pm[i]);
                         }
-                        (Some(b0), None) => coef * b0 * dp,
-                        _ => coef * bf * dp,
-                    };
+                    }
+                    Correction::Variable { beta } => {
+                        let bf = &beta.c[comp][c..c + len];
+                        for i in 0..len {
+                            out[i] -= k * bf[i] * (pc[i] - pm[i]);
+                        }
+                    }
+                    Correction::Split { beta0, beta, phat } => {
+                        let bf = &beta.c[comp][c..c + len];
+                        let (hc, hm) = (&phat[c..c + len], &phat[c - off..c - off + len]);
+                        for i in 0..len {
+                            out[i] -=
+                                k * (beta0 * (pc[i] - pm[i]) + (bf[i] - beta0) * (hc[i] - hm[i]));
+                        }
+                    }
                 }
             }
         });
     }
 }
 
-/// out = ∇·((β − shift)∇p) at cell centres (interior only), β = 1/ρ̄_face.
-pub fn div_beta_grad(g: &Grid, rho: &[f64], p: &[f64], shift: f64, out: &mut [f64]) {
+/// out = ∇·((β − shift)∇p) at cell centres (interior only), β = 1/ρ̄_face from [`face_beta`].
+pub fn div_beta_grad(g: &Grid, beta: &FaceField, p: &[f64], shift: f64, out: &mut [f64]) {
     let s = g.strides();
     let [nx, ny, nz] = g.n;
     let inv = 1.0 / (g.dx_m * g.dx_m);
+    let [bx, by, bz] = [&beta.c[0][..], &beta.c[1][..], &beta.c[2][..]];
     out.par_chunks_mut(s[2]).enumerate().for_each(|(kp, plane)| {
         if kp < 1 || kp > nz {
             return;
         }
         let pk = kp * s[2];
         for jp in 1..=ny {
-            for ip in 1..=nx {
-                let l = ip + jp * s[1];
-                let c = pk + l;
-                let mut acc = 0.0;
-                for &o in &s {
-                    let bp = 2.0 / (rho[c] + rho[c + o]) - shift;
-                    let bm = 2.0 / (rho[c] + rho[c - o]) - shift;
-                    acc += bp * (p[c + o] - p[c]) - bm * (p[c] - p[c - o]);
-                }
-                plane[l] = acc * inv;
+            let lo = 1 + jp * s[1];
+            let c = pk + lo;
+            let n = nx;
+            let row = |a, o| crate::momentum::row(a, c as isize + o, n);
+            let (sx, sy, sz) = (s[0] as isize, s[1] as isize, s[2] as isize);
+            let (pc, pxp, pxm, pyp, pym, pzp, pzm) = (
+                row(p, 0),
+                row(p, sx),
+                row(p, -sx),
+                row(p, sy),
+                row(p, -sy),
+                row(p, sz),
+                row(p, -sz),
+            );
+            let (bxm, bxp, bym, byp, bzm, bzp) =
+                (row(bx, 0), row(bx, sx), row(by, 0), row(by, sy), row(bz, 0), row(bz, sz));
+            let o = &mut plane[lo..lo + n];
+            for i in 0..n {
+                let pi = pc[i];
+                o[i] = inv
+                    * ((bxp[i] - shift) * (pxp[i] - pi) - (bxm[i] - shift) * (pi - pxm[i])
+                        + (byp[i] - shift) * (pyp[i] - pi)
+                        - (bym[i] - shift) * (pi - pym[i])
+                        + (bzp[i] - shift) * (pzp[i] - pi)
+                        - (bzm[i] - shift) * (pi - pzm[i]));
             }
         }
     });

@@ -185,7 +185,7 @@ impl FluidParams {
                 "explicit diffusion in 3-D: RK3 stable to 0.209, Euler to 0.167",
             ));
         }
-        if !(self.dt_max_s > 0.0) || self.dt_max_s.is_nan() {
+        if self.dt_max_s.is_nan() || self.dt_max_s <= 0.0 {
             return Err(bad("dt_max_s", self.dt_max_s, "> 0 (may be +inf)", "step cap"));
         }
         if let PressureSolver::Pcg { tolerance, max_iterations } = self.pressure_solver {

@@ -38,7 +38,12 @@ struct LineTransform {
 }
 
 impl LineTransform {
-    fn new(n: usize, periodic: bool, ffts: &mut FftPlanner<f64>, dcts: &mut DctPlanner<f64>) -> Self {
+    fn new(
+        n: usize,
+        periodic: bool,
+        ffts: &mut FftPlanner<f64>,
+        dcts: &mut DctPlanner<f64>,
+    ) -> Self {
         use std::f64::consts::PI;
         if periodic {
             let sigma = (0..n)
@@ -49,14 +54,22 @@ impl LineTransform {
                 .collect();
             Self {
                 n,
-                kind: LineKind::Periodic { fwd: ffts.plan_fft_forward(n), inv: ffts.plan_fft_inverse(n) },
+                kind: LineKind::Periodic {
+                    fwd: ffts.plan_fft_forward(n),
+                    inv: ffts.plan_fft_inverse(n),
+                },
                 sigma,
                 norm: n as f64,
             }
         } else {
             let sigma =
                 (0..n).map(|m| -4.0 * (PI * m as f64 / (2.0 * n as f64)).sin().powi(2)).collect();
-            Self { n, kind: LineKind::Neumann { dct: dcts.plan_dct2(n) }, sigma, norm: n as f64 / 2.0 }
+            Self {
+                n,
+                kind: LineKind::Neumann { dct: dcts.plan_dct2(n) },
+                sigma,
+                norm: n as f64 / 2.0,
+            }
         }
     }
 
@@ -148,7 +161,7 @@ fn unpack_pair(z: &[Complex<f64>], data: &mut [f64], oa: usize, ob: Option<usize
             data[ob + (n - k) * st] = -d.re;
         }
     }
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         data[oa + (n / 2) * st] = z[n / 2].re;
         if let Some(ob) = ob {
             data[ob + (n / 2) * st] = z[n / 2].im;
@@ -167,7 +180,7 @@ fn pack_pair(z: &mut [Complex<f64>], data: &[f64], oa: usize, ob: Option<usize>,
         z[k] = Complex::new(xr - yi, xi + yr);
         z[n - k] = Complex::new(xr + yi, -xi + yr);
     }
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         z[n / 2] = Complex::new(data[oa + (n / 2) * st], b(n / 2));
     }
 }
@@ -256,7 +269,8 @@ impl PoissonSolver {
         let [nx, ny, nz] = self.n;
         let plane_b = nx * nz;
         let plane_a = nx * ny;
-        let scale = self.dx2 / (self.tx.norm * self.tz.norm * self.ty.as_ref().map_or(1.0, |t| t.norm));
+        let scale =
+            self.dx2 / (self.tx.norm * self.tz.norm * self.ty.as_ref().map_or(1.0, |t| t.norm));
         let (tx, tz, ty) = (&self.tx, &self.tz, &self.ty);
         let per_b = ny.div_ceil(GROUPS);
         let per_a = nz.div_ceil(GROUPS);
@@ -275,8 +289,11 @@ impl PoissonSolver {
         let b = &self.b;
         let sx = &tx.sigma;
         let sz = &tz.sigma;
-        self.a.par_chunks_mut(per_a * plane_a).zip(self.scratch.par_iter_mut()).enumerate().for_each(
-            |(g, (chunk, s))| {
+        self.a
+            .par_chunks_mut(per_a * plane_a)
+            .zip(self.scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(g, (chunk, s))| {
                 for (kk, plane) in chunk.chunks_mut(plane_a).enumerate() {
                     let k = g * per_a + kk;
                     for j in 0..ny {
@@ -298,13 +315,15 @@ impl PoissonSolver {
                         }
                     }
                 }
-            },
-        );
+            });
 
         // 3. Transpose A → B and inverse z and x transforms.
         let a = &self.a;
-        self.b.par_chunks_mut(per_b * plane_b).zip(self.scratch.par_iter_mut()).enumerate().for_each(
-            |(g, (chunk, s))| {
+        self.b
+            .par_chunks_mut(per_b * plane_b)
+            .zip(self.scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(g, (chunk, s))| {
                 for (jj, plane) in chunk.chunks_mut(plane_b).enumerate() {
                     let j = g * per_b + jj;
                     for k in 0..nz {
@@ -313,15 +332,22 @@ impl PoissonSolver {
                     tz.lines(plane, nx, |c| c, nx, false, s);
                     tx.lines(plane, nz, |r| r * nx, 1, false, s);
                 }
-            },
-        );
+            });
     }
 }
 
 /// Thomas solve along y (rows of the x–y plane) for all x modes at once, zero-gradient ends:
 /// (p_{j−1} − 2p_j + p_{j+1}) + (σx + σz) p_j = scale·f_j. A singular (mean) mode gets 0 in the
 /// last row.
-fn thomas_plane(d: &mut [f64], cp: &mut [f64], nx: usize, ny: usize, sx: &[f64], szk: f64, scale: f64) {
+fn thomas_plane(
+    d: &mut [f64],
+    cp: &mut [f64],
+    nx: usize,
+    ny: usize,
+    sx: &[f64],
+    szk: f64,
+    scale: f64,
+) {
     for j in 0..ny {
         let ends = if j == 0 { 1.0 } else { 0.0 } + if j == ny - 1 { 1.0 } else { 0.0 };
         let base = -2.0 + ends + szk;
@@ -370,10 +396,12 @@ mod tests {
     fn check(n: [usize; 3], b: Boundaries) {
         let g = Grid::new(n, 0.1, [0.0; 3]).expect("valid grid");
         let rho = vec![1.0; g.len()];
+        let mut beta = crate::state::FaceField::zeros(&g);
+        ops::face_beta(&g, &rho, &mut beta);
         let mut p = (0..g.len()).map(pseudo).collect::<Vec<_>>();
         bc::fill_scalar(&g, &b, &mut p);
         let mut f = vec![0.0; g.len()];
-        ops::div_beta_grad(&g, &rho, &p, 0.0, &mut f);
+        ops::div_beta_grad(&g, &beta, &p, 0.0, &mut f);
         let mut solver = PoissonSolver::new(&g, &b);
         ops::padded_to_b(&g, &f, 1.0, solver.rhs_mut());
         solver.solve();
@@ -381,7 +409,7 @@ mod tests {
         ops::b_to_padded(&g, solver.solution(), 1.0, &mut q);
         bc::fill_scalar(&g, &b, &mut q);
         let mut f2 = vec![0.0; g.len()];
-        ops::div_beta_grad(&g, &rho, &q, 0.0, &mut f2);
+        ops::div_beta_grad(&g, &beta, &q, 0.0, &mut f2);
         let fmax = f.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let err = f.iter().zip(&f2).fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
         assert!(err < 1e-11 * fmax, "{n:?} {b:?}: residual {err:e} vs {fmax:e}");
@@ -394,6 +422,9 @@ mod tests {
         check([7, 5, 9], Boundaries::periodic());
         check([8, 6, 10], Boundaries::sheet_flow());
         check([9, 7, 5], Boundaries::closed_box());
-        check([6, 8, 7], Boundaries { low: [NoSlip, Periodic, FreeSlip], high: [NoSlip, Periodic, NoSlip] });
+        check(
+            [6, 8, 7],
+            Boundaries { low: [NoSlip, Periodic, FreeSlip], high: [NoSlip, Periodic, NoSlip] },
+        );
     }
 }

@@ -7,7 +7,7 @@
 
 use rayon::prelude::*;
 
-use crate::grid::{Axis, BoundaryKind, Boundaries, Grid};
+use crate::grid::{Axis, Boundaries, BoundaryKind, Grid};
 use crate::ops::face_ranges;
 use crate::state::FaceField;
 
@@ -93,7 +93,8 @@ pub fn eddy_viscosity(
                         for (ea, eb) in [(0, 0), (oa, 0), (0, ob), (oa, ob)] {
                             let e = c + ea + eb;
                             let sab = 0.5
-                                * ((vel.c[a][e] - vel.c[a][e - ob]) + (vel.c[bb][e] - vel.c[bb][e - oa]))
+                                * ((vel.c[a][e] - vel.c[a][e - ob])
+                                    + (vel.c[bb][e] - vel.c[bb][e - oa]))
                                 * inv;
                             acc += sab * sab;
                         }
@@ -112,7 +113,13 @@ pub fn eddy_viscosity(
 
 /// Adds ∂_j[ν_t(∂_j u_c + ∂_c u_j)] to `h` at every unknown face; ghosts of the velocity and of
 /// `nu_t` must be filled.
-pub fn add_stress_divergence(g: &Grid, b: &Boundaries, vel: &FaceField, nu_t: &[f64], h: &mut FaceField) {
+pub fn add_stress_divergence(
+    g: &Grid,
+    b: &Boundaries,
+    vel: &FaceField,
+    nu_t: &[f64],
+    h: &mut FaceField,
+) {
     for comp in 0..3 {
         let s = g.strides();
         let r = face_ranges(g, b, comp);
@@ -153,5 +160,8 @@ pub fn add_stress_divergence(g: &Grid, b: &Boundaries, vel: &FaceField, nu_t: &[
 
 /// Which y walls are no-slip (van Driest applies there).
 pub fn no_slip_y(b: &Boundaries) -> [bool; 2] {
-    [b.low[Axis::Y.index()] == BoundaryKind::NoSlip, b.high[Axis::Y.index()] == BoundaryKind::NoSlip]
+    [
+        b.low[Axis::Y.index()] == BoundaryKind::NoSlip,
+        b.high[Axis::Y.index()] == BoundaryKind::NoSlip,
+    ]
 }

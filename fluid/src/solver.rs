@@ -64,6 +64,8 @@ pub struct FluidSolver {
     partials: Vec<f64>,
     partials2: Vec<[f64; 4]>,
     nu_t_max: f64,
+    /// 1/ρ̄ at the faces (filled when ρ̄ is non-uniform).
+    beta: FaceField,
     pool: std::sync::Arc<rayon::ThreadPool>,
 }
 
@@ -85,8 +87,12 @@ impl FluidSolver {
             });
         }
         let n = grid.len();
-        let pcg = matches!(params.pressure_solver, PressureSolver::Pcg { .. })
-            .then(|| Pcg { r: vec![0.0; n], z: vec![0.0; n], d: vec![0.0; n], q: vec![0.0; n] });
+        let pcg = matches!(params.pressure_solver, PressureSolver::Pcg { .. }).then(|| Pcg {
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            d: vec![0.0; n],
+            q: vec![0.0; n],
+        });
         let nu_t = if params.smagorinsky.is_some() { vec![0.0; n] } else { Vec::new() };
         let uses_df = params.pressure_solver == PressureSolver::DoddFerrante;
         let threads = match params.threads {
@@ -107,6 +113,7 @@ impl FluidSolver {
             poisson: PoissonSolver::new(&grid, &bounds),
             h: FaceField::zeros(&grid),
             h_prev: FaceField::zeros(&grid),
+            beta: FaceField::zeros(&grid),
             accel: FaceField::zeros(&grid),
             nu_t,
             work: vec![0.0; n],
@@ -142,11 +149,21 @@ impl FluidSolver {
 
     /// Writes Dũ/Dt − F/ρ̄_face (the acceleration without the external force of the last
     /// step) into `out`, for the `force` and `state` (density) of that step.
-    pub fn acceleration_without_force(&self, state: &FluidState, force: &ForceField, out: &mut FaceField) {
+    pub fn acceleration_without_force(
+        &self,
+        state: &FluidState,
+        force: &ForceField,
+        out: &mut FaceField,
+    ) {
         self.pool.install(|| self.acceleration_without_force_inner(state, force, out))
     }
 
-    fn acceleration_without_force_inner(&self, state: &FluidState, force: &ForceField, out: &mut FaceField) {
+    fn acceleration_without_force_inner(
+        &self,
+        state: &FluidState,
+        force: &ForceField,
+        out: &mut FaceField,
+    ) {
         let s = self.grid.strides();
         let rho = &state.density_kg_m3;
         for c in 0..3 {
@@ -177,15 +194,9 @@ impl FluidSolver {
     }
 
     fn stable_dt_inner(&self, state: &FluidState) -> f64 {
-        let maxabs =
-            |v: &[f64]| v.par_iter().map(|x| x.abs()).reduce(|| 0.0, |a: f64, b: f64| a.max(b));
-        let speed: f64 = state.velocity_m_s.c.iter().map(|c| maxabs(c)).sum();
-        let rho_min = state
-            .density_kg_m3
-            .par_iter()
-            .copied()
-            .filter(|r| *r > 0.0)
-            .reduce(|| f64::INFINITY, f64::min);
+        let chunk = self.grid.strides()[2];
+        let speed: f64 = state.velocity_m_s.c.iter().map(|c| max_abs(c, chunk)).sum();
+        let rho_min = min_positive(&state.density_kg_m3, chunk);
         let nu = self.params.dynamic_viscosity_pa_s() / rho_min.min(self.params.density_kg_m3)
             + self.nu_t_max;
         let dx = self.grid.dx_m;
@@ -231,7 +242,13 @@ impl FluidSolver {
             let t = Instant::now();
             self.momentum_rhs(state, force, state.t_s + c * dt_s, conv_w);
             if self.params.smagorinsky.is_some() {
-                sgs::add_stress_divergence(&self.grid, &self.bounds, &state.velocity_m_s, &self.nu_t, &mut self.h);
+                sgs::add_stress_divergence(
+                    &self.grid,
+                    &self.bounds,
+                    &state.velocity_m_s,
+                    &self.nu_t,
+                    &mut self.h,
+                );
             }
             self.predictor(state, dt_s * gamma, dt_s * zeta);
             tm.momentum_s += t.elapsed().as_secs_f64();
@@ -253,12 +270,20 @@ impl FluidSolver {
     /// (u = u* − Δt ρ̄⁻¹∇p, p from the selected solver), without advancing time; returns the
     /// diagnostics of the projected field. Used after the coupler overwrites velocities, and by
     /// the projection verification.
-    pub fn project(&mut self, state: &mut FluidState, dt_s: f64) -> Result<StepDiagnostics, FluidError> {
+    pub fn project(
+        &mut self,
+        state: &mut FluidState,
+        dt_s: f64,
+    ) -> Result<StepDiagnostics, FluidError> {
         let pool = self.pool.clone();
         pool.install(|| self.project_inner(state, dt_s))
     }
 
-    fn project_inner(&mut self, state: &mut FluidState, dt_s: f64) -> Result<StepDiagnostics, FluidError> {
+    fn project_inner(
+        &mut self,
+        state: &mut FluidState,
+        dt_s: f64,
+    ) -> Result<StepDiagnostics, FluidError> {
         let t0 = Instant::now();
         let mut tm = StageTimings::default();
         let mut diag = StepDiagnostics::default();
@@ -276,7 +301,12 @@ impl FluidSolver {
 
     // ---- stages -------------------------------------------------------------------------
 
-    fn check_inputs(&mut self, state: &mut FluidState, force: Option<&ForceField>, dt_s: f64) -> Result<Density, FluidError> {
+    fn check_inputs(
+        &mut self,
+        state: &mut FluidState,
+        force: Option<&ForceField>,
+        dt_s: f64,
+    ) -> Result<Density, FluidError> {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(FluidError::InvalidParameter {
                 field: "dt_s".into(),
@@ -348,7 +378,11 @@ impl FluidSolver {
             max = max.max(p[1]);
         }
         bc::fill_scalar(&g, &self.bounds, &mut state.density_kg_m3);
-        Ok(Density { min, variable: max != min })
+        let variable = max != min;
+        if variable {
+            ops::face_beta(&g, &state.density_kg_m3, &mut self.beta);
+        }
+        Ok(Density { min, variable })
     }
 
     fn bad_value(&self, field: &str, id: usize, value: f64, reason: &str) -> FluidError {
@@ -426,13 +460,20 @@ impl FluidSolver {
         for c in 0..3 {
             let u = &mut state.velocity_m_s.c[c];
             let (h, hp) = (&self.h.c[c], &self.h_prev.c[c]);
-            if b == 0.0 {
-                u.par_iter_mut().zip(h.par_iter()).for_each(|(u, h)| *u += a * h);
-            } else {
-                u.par_iter_mut()
-                    .zip(h.par_iter().zip(hp.par_iter()))
-                    .for_each(|(u, (h, hp))| *u += a * h + b * hp);
-            }
+            let chunk = self.grid.strides()[2];
+            u.par_chunks_mut(chunk).zip(h.par_chunks(chunk).zip(hp.par_chunks(chunk))).for_each(
+                |(u, (h, hp))| {
+                    if b == 0.0 {
+                        for (u, h) in u.iter_mut().zip(h) {
+                            *u += a * h;
+                        }
+                    } else {
+                        for (u, (h, hp)) in u.iter_mut().zip(h.iter().zip(hp)) {
+                            *u += a * h + b * hp;
+                        }
+                    }
+                },
+            );
         }
     }
 
@@ -448,7 +489,6 @@ impl FluidSolver {
         let b = self.bounds;
         self.fill_velocity_ghosts(state);
         std::mem::swap(&mut state.pressure_pa, &mut state.pressure_prev_pa);
-        let rho = &state.density_kg_m3;
         if !density.variable {
             // ∇²p = ρ ∇·u*/(αΔt);  u = u* − (αΔt/ρ)∇p.
             let rho_c = density.min;
@@ -459,7 +499,8 @@ impl FluidSolver {
             diag.poisson_solves += 1;
             ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
             bc::fill_scalar(&g, &b, &mut state.pressure_pa);
-            ops::correct_velocity(&g, &b, &mut state.velocity_m_s, rho, &state.pressure_pa, coef, Some(1.0 / rho_c), None);
+            let how = ops::Correction::Uniform { beta0: 1.0 / rho_c };
+            ops::correct_velocity(&g, &b, &mut state.velocity_m_s, &state.pressure_pa, coef, how);
             return Ok(());
         }
         match self.params.pressure_solver {
@@ -470,7 +511,7 @@ impl FluidSolver {
                     .par_iter_mut()
                     .zip(state.pressure_prev_pa.par_iter().zip(state.pressure_pa.par_iter()))
                     .for_each(|(ph, (pn, pnm1))| *ph = 2.0 * pn - pnm1);
-                ops::div_beta_grad(&g, rho, &self.phat, beta0, &mut self.work);
+                ops::div_beta_grad(&g, &self.beta, &self.phat, beta0, &mut self.work);
                 let rhs = self.poisson.rhs_mut();
                 ops::divergence_into_b(&g, &state.velocity_m_s, 1.0 / (coef * beta0), rhs);
                 ops::add_padded_to_b(&g, &self.work, -1.0 / beta0, rhs);
@@ -480,15 +521,14 @@ impl FluidSolver {
                 diag.poisson_solves += 1;
                 ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
                 bc::fill_scalar(&g, &b, &mut state.pressure_pa);
+                let how = ops::Correction::Split { beta0, beta: &self.beta, phat: &self.phat };
                 ops::correct_velocity(
                     &g,
                     &b,
                     &mut state.velocity_m_s,
-                    rho,
                     &state.pressure_pa,
                     coef,
-                    Some(beta0),
-                    Some(&self.phat),
+                    how,
                 );
             }
             PressureSolver::Pcg { tolerance, max_iterations } => {
@@ -497,9 +537,16 @@ impl FluidSolver {
                 diag.cg_iterations += iters;
                 diag.poisson_solves += iters + 1;
                 diag.cg_residual = Some(diag.cg_residual.map_or(res, |r: f64| r.max(res)));
-                let rho = &state.density_kg_m3;
                 bc::fill_scalar(&g, &b, &mut state.pressure_pa);
-                ops::correct_velocity(&g, &b, &mut state.velocity_m_s, rho, &state.pressure_pa, coef, None, None);
+                let how = ops::Correction::Variable { beta: &self.beta };
+                ops::correct_velocity(
+                    &g,
+                    &b,
+                    &mut state.velocity_m_s,
+                    &state.pressure_pa,
+                    coef,
+                    how,
+                );
             }
         }
         Ok(())
@@ -524,25 +571,28 @@ impl FluidSolver {
                 reason: "CG vectors were not allocated".into(),
             });
         };
-        let rho = &state.density_kg_m3;
+        let beta = &self.beta;
         let x = &mut state.pressure_pa;
         let bvec = &mut self.work;
         ops::divergence_into_b(&g, &state.velocity_m_s, 1.0 / coef, self.poisson.rhs_mut());
         ops::b_to_padded(&g, self.poisson.solution(), 1.0, bvec);
         bc::fill_scalar(&g, &bnd, x);
-        ops::div_beta_grad(&g, rho, x, 0.0, &mut v.q);
-        v.r.par_iter_mut().zip(bvec.par_iter().zip(v.q.par_iter())).for_each(|(r, (b, q))| *r = b - q);
+        ops::div_beta_grad(&g, beta, x, 0.0, &mut v.q);
+        v.r.par_iter_mut()
+            .zip(bvec.par_iter().zip(v.q.par_iter()))
+            .for_each(|(r, (b, q))| *r = b - q);
         let bnorm = ops::dot_interior(&g, bvec, bvec, &mut self.partials).sqrt();
         if bnorm == 0.0 {
             return Ok((0, 0.0));
         }
-        let precondition = |poisson: &mut PoissonSolver, r: &[f64], z: &mut [f64], tm: &mut StageTimings| {
-            ops::padded_to_b(&g, r, 1.0, poisson.rhs_mut());
-            let t = Instant::now();
-            poisson.solve();
-            tm.poisson_s += t.elapsed().as_secs_f64();
-            ops::b_to_padded(&g, poisson.solution(), 1.0, z);
-        };
+        let precondition =
+            |poisson: &mut PoissonSolver, r: &[f64], z: &mut [f64], tm: &mut StageTimings| {
+                ops::padded_to_b(&g, r, 1.0, poisson.rhs_mut());
+                let t = Instant::now();
+                poisson.solve();
+                tm.poisson_s += t.elapsed().as_secs_f64();
+                ops::b_to_padded(&g, poisson.solution(), 1.0, z);
+            };
         let mut res = ops::dot_interior(&g, &v.r, &v.r, &mut self.partials).sqrt() / bnorm;
         if res <= tol {
             return Ok((0, res));
@@ -552,7 +602,7 @@ impl FluidSolver {
         let mut rz = ops::dot_interior(&g, &v.r, &v.z, &mut self.partials);
         for it in 1..=max_it {
             bc::fill_scalar(&g, &bnd, &mut v.d);
-            ops::div_beta_grad(&g, rho, &v.d, 0.0, &mut v.q);
+            ops::div_beta_grad(&g, beta, &v.d, 0.0, &mut v.q);
             let dq = ops::dot_interior(&g, &v.d, &v.q, &mut self.partials);
             let alpha = rz / dq;
             x.par_iter_mut().zip(v.d.par_iter()).for_each(|(x, d)| *x += alpha * d);
@@ -623,7 +673,8 @@ impl FluidSolver {
             if o[3] >= 0.0 {
                 let code = o[3] as usize;
                 let (id, c) = (code / 4, code % 4);
-                let field = ["velocity_m_s.x", "velocity_m_s.y", "velocity_m_s.z", "pressure_pa"][c];
+                let field =
+                    ["velocity_m_s.x", "velocity_m_s.y", "velocity_m_s.z", "pressure_pa"][c];
                 let value = if c < 3 { vel.c[c][id] } else { p[id] };
                 return Err(self.bad_value(
                     field,
@@ -642,17 +693,27 @@ impl FluidSolver {
         } else {
             0.0
         };
-        let maxabs =
-            |v: &[f64]| v.par_iter().map(|x| x.abs()).reduce(|| 0.0, |a: f64, b: f64| a.max(b));
-        let speed: f64 = vel.c.iter().map(|c| maxabs(c)).sum();
+        let speed: f64 = vel.c.iter().map(|c| max_abs(c, s[2])).sum();
         diag.cfl = dt * speed * inv_dx;
-        let nu = self.params.dynamic_viscosity_pa_s()
-            / rho.par_iter().copied().filter(|r| *r > 0.0).reduce(|| f64::INFINITY, f64::min)
-            + self.nu_t_max;
+        let nu = self.params.dynamic_viscosity_pa_s() / min_positive(rho, s[2]) + self.nu_t_max;
         diag.viscous_number = dt * nu * inv_dx * inv_dx;
         diag.max_eddy_viscosity_m2_s = self.nu_t_max;
         diag.t_s = state.t_s;
         diag.dt_s = dt;
         Ok(())
     }
+}
+
+/// max |v| over the whole array, parallel over chunks (max is order-independent).
+fn max_abs(v: &[f64], chunk: usize) -> f64 {
+    v.par_chunks(chunk)
+        .map(|c| c.iter().fold(0.0_f64, |a, x| a.max(x.abs())))
+        .reduce(|| 0.0, f64::max)
+}
+
+/// Smallest positive entry (ghost zeros are skipped), parallel over chunks.
+fn min_positive(v: &[f64], chunk: usize) -> f64 {
+    v.par_chunks(chunk)
+        .map(|c| c.iter().fold(f64::INFINITY, |a, &x| if x > 0.0 { a.min(x) } else { a }))
+        .reduce(|| f64::INFINITY, f64::min)
 }

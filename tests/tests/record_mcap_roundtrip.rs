@@ -232,7 +232,6 @@ fn write_error_mid_run_is_reported_not_a_panic() {
         queue_capacity: 4,
     };
     let rec = Recorder::start(&fifo, opts, &header(RecordPolicy::All)).expect("recorder starts");
-    reader.join().expect("reader thread");
     let mut first_error = None;
     for step in 0..200 {
         for m in common::step_messages(step, 40, 5, false) {
@@ -241,6 +240,7 @@ fn write_error_mid_run_is_reported_not_a_panic() {
             }
         }
     }
+    reader.join().expect("reader thread");
     let e = rec.finish().expect_err("the broken log is reported at finish");
     let text = e.to_string();
     assert!(text.contains("run.mcap") && text.to_lowercase().contains("pipe"), "{text}");

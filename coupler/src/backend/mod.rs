@@ -19,6 +19,7 @@
 pub mod build;
 pub mod dem;
 pub mod fluid;
+pub mod prescribed;
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};

@@ -54,7 +54,12 @@ pub(super) fn run(arg: &str, out: Option<&Path>, quiet: bool) -> Result<Outcome,
     std::fs::write(&scene_copy, &loaded.text).map_err(io_err("writing", &scene_copy))?;
     let mut progress =
         Progress::new(if quiet { ProgressMode::Silent } else { ProgressMode::auto() });
-    println!("cosim {}: running {} into {}", env!("CARGO_PKG_VERSION"), loaded.origin, dir.display());
+    println!(
+        "cosim {}: running {} into {}",
+        env!("CARGO_PKG_VERSION"),
+        loaded.origin,
+        dir.display()
+    );
 
     let mut stages = Vec::new();
     if loaded.scene.particles.bed.is_some() {

@@ -6,10 +6,13 @@
 //!   [`RecordPolicy`] (all, exchange only, every N steps, flight recorder of the last K steps).
 //! - [`read_log`]: a linear reader that also reads logs without a summary section and logs cut
 //!   off by a killed writer, and says where the cut is.
+//! - [`StreamWriter`] / [`StreamReader`]: the same messages as an unchunked MCAP stream over a
+//!   pipe (the process-mode wire format; the captured traffic is itself a log).
 
 pub mod policy;
 pub mod reader;
 pub mod recorder;
+pub mod stream;
 pub mod writer;
 
 pub use policy::{FlightRing, RecordPolicy};
@@ -18,4 +21,5 @@ pub use reader::{
     read_log, read_messages,
 };
 pub use recorder::{Record, Recorder, RecorderOptions, RecorderReport, RecorderSender};
+pub use stream::{StreamMessage, StreamReader, StreamWriter};
 pub use writer::{LogHeader, LogOptions, LogWriter, WriterStats};

@@ -88,7 +88,8 @@ pub fn amplitude_from_shields(
     {
         return None;
     }
-    let u_star = (shields_number * (specific_gravity - 1.0) * gravity_m_s2 * mean_diameter_m).sqrt();
+    let u_star =
+        (shields_number * (specific_gravity - 1.0) * gravity_m_s2 * mean_diameter_m).sqrt();
     let ks = 2.5 * mean_diameter_m;
     let mut fw: f64 = 0.05;
     let mut u = u_star * (2.0 / fw).sqrt();
@@ -159,7 +160,7 @@ mod tests {
         assert!((d.excursion_m - 0.47).abs() < 0.02, "{d:?}");
         let fw = swart_friction_factor(2.5 * 0.0099, d.velocity_amplitude_m_s / omega);
         let u_star = (fw / 2.0).sqrt() * d.velocity_amplitude_m_s;
-        let theta = u_star * u_star / (0.318 * 9.81 * 0.0099);
+        let theta = u_star * u_star / ((1.318 - 1.0) * 9.81 * 0.0099);
         assert!((theta - 0.27).abs() < 1e-10, "θ back-computed = {theta}");
     }
 

@@ -186,7 +186,13 @@ pub fn from_text(
         }
         return Err(invalid(problems));
     }
-    Ok(LoadedScene { scene, text: text.to_string(), origin, base_dir: base_dir.to_path_buf(), derived })
+    Ok(LoadedScene {
+        scene,
+        text: text.to_string(),
+        origin,
+        base_dir: base_dir.to_path_buf(),
+        derived,
+    })
 }
 
 /// Loads a scene by embedded name or file path. An argument that names an existing file, or
@@ -198,10 +204,8 @@ pub fn load(name_or_path: &str) -> Result<LoadedScene, CouplerError> {
         || name_or_path.contains(std::path::MAIN_SEPARATOR)
         || name_or_path.ends_with(".toml");
     if path.is_file() || looks_like_path {
-        let text = std::fs::read_to_string(path).map_err(|source| CouplerError::SceneRead {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| CouplerError::SceneRead { path: path.to_path_buf(), source })?;
         let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
         return from_text(&text, SceneOrigin::File(path.to_path_buf()), &base);
     }

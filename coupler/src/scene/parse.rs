@@ -19,7 +19,12 @@ pub(crate) fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
-fn problem_at(text: &str, span: Option<Range<usize>>, field: &str, message: String) -> SceneProblem {
+fn problem_at(
+    text: &str,
+    span: Option<Range<usize>>,
+    field: &str,
+    message: String,
+) -> SceneProblem {
     let loc = span.map(|s| line_column(text, s.start));
     SceneProblem {
         field: field.to_string(),
@@ -63,9 +68,8 @@ pub(crate) fn parse_scene(text: &str) -> Result<Scene, Vec<SceneProblem>> {
     if !walker.out.is_empty() {
         return Err(walker.out);
     }
-    toml::from_str::<Scene>(text).map_err(|e| {
-        vec![problem_at(text, e.span(), "<scene>", format!("{}", e.message().trim()))]
-    })
+    toml::from_str::<Scene>(text)
+        .map_err(|e| vec![problem_at(text, e.span(), "<scene>", e.message().trim().to_string())])
 }
 
 /// Span of the value at a dotted path such as `particles.list[3].position_m`, if present.
@@ -326,7 +330,11 @@ impl<'s> Walker<'s> {
                     .filter(|n| levenshtein(n, x) <= 3)
                     .map(|n| format!(" (did you mean \"{n}\"?)"))
                     .unwrap_or_default();
-                self.push(v.span(), path, format!("= \"{x}\" is not one of {list}{dym}{}", hint(s)));
+                self.push(
+                    v.span(),
+                    path,
+                    format!("= \"{x}\" is not one of {list}{dym}{}", hint(s)),
+                );
             }
             other => self.push(
                 v.span(),

@@ -122,10 +122,8 @@ impl SceneSummary {
         let particle_count = classes.iter().map(|c| c.count).sum();
         let domain_volume: f64 = d.lengths_m.iter().product();
         let solid: f64 = classes.iter().map(|c| c.volume_m3).sum();
-        let fluid_steps = d
-            .fluid_dt_s
-            .filter(|_| ph.fluid)
-            .map(|dt| (s.coupling.duration_s / dt).ceil() as u64);
+        let fluid_steps =
+            d.fluid_dt_s.filter(|_| ph.fluid).map(|dt| (s.coupling.duration_s / dt).ceil() as u64);
         let occupancy_entries: u64 = classes
             .iter()
             .map(|c| c.count * ((c.cells_per_diameter + 2.0).powi(3) as u64) * 4)
@@ -147,7 +145,12 @@ impl SceneSummary {
             particle_count,
             solid_fraction: if domain_volume > 0.0 { solid / domain_volume } else { 0.0 },
             oscillation_amplitude_m_s: d.oscillation.as_ref().map(|o| o.velocity_amplitude_m_s),
-            oscillation_period_s: s.forcing.oscillatory.as_ref().filter(|_| ph.oscillatory).map(|o| o.period_s),
+            oscillation_period_s: s
+                .forcing
+                .oscillatory
+                .as_ref()
+                .filter(|_| ph.oscillatory)
+                .map(|o| o.period_s),
             contact_time_s: d.contact_time_s,
             dem_dt_s: d.dem_dt_s,
             fluid_dt_s: d.fluid_dt_s,
@@ -231,7 +234,8 @@ impl SceneSummary {
                     c.cells_per_diameter
                 );
             }
-            let _ = writeln!(t, "  solid fraction: {:.4} of the domain volume", self.solid_fraction);
+            let _ =
+                writeln!(t, "  solid fraction: {:.4} of the domain volume", self.solid_fraction);
             if let Some(bed) = &s.particles.bed {
                 let v: f64 = (0..3).map(|a| bed.region_max_m[a] - bed.region_min_m[a]).product();
                 let solid: f64 = self.classes.iter().map(|c| c.volume_m3).sum();
@@ -275,7 +279,10 @@ impl SceneSummary {
             let law = &s.dem;
             let model = match law.model {
                 super::ContactModel::Linear => {
-                    format!("linear, k_n = {} N/m, e = {}", law.normal_stiffness_n_m, law.restitution)
+                    format!(
+                        "linear, k_n = {} N/m, e = {}",
+                        law.normal_stiffness_n_m, law.restitution
+                    )
                 }
                 super::ContactModel::Hertz => format!(
                     "Hertz, E = {} Pa at {} m/s",
@@ -329,7 +336,9 @@ impl SceneSummary {
                 RecordingPolicy::All => "all messages of every step".to_string(),
                 RecordingPolicy::Exchange => "exchange messages of every step".to_string(),
                 RecordingPolicy::EveryN => format!("every {}th step", r.every_n),
-                RecordingPolicy::Flight => format!("flight recorder of the last {} steps", r.flight_steps),
+                RecordingPolicy::Flight => {
+                    format!("flight recorder of the last {} steps", r.flight_steps)
+                }
             };
             let fox = if r.foxglove_every > 0 {
                 format!(", Foxglove scene every {} steps", r.foxglove_every)

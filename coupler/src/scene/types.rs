@@ -463,7 +463,12 @@ pub struct Recording {
 
 impl Default for Recording {
     fn default() -> Self {
-        Self { policy: RecordingPolicy::Exchange, every_n: 10, flight_steps: 100, foxglove_every: 0 }
+        Self {
+            policy: RecordingPolicy::Exchange,
+            every_n: 10,
+            flight_steps: 100,
+            foxglove_every: 0,
+        }
     }
 }
 

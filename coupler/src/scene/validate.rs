@@ -43,9 +43,8 @@ impl Checker {
 
     /// `lo ≤ value ≤ hi` (inclusive unless `open_lo`).
     fn within(&mut self, field: &str, value: f64, lo: f64, hi: f64, open_lo: bool, reason: &str) {
-        let ok = value.is_finite()
-            && (if open_lo { value > lo } else { value >= lo })
-            && value <= hi;
+        let ok =
+            value.is_finite() && (if open_lo { value > lo } else { value >= lo }) && value <= hi;
         if !ok {
             let l = if open_lo { "(" } else { "[" };
             self.err(field, format!("= {value} is out of range {l}{lo}, {hi}]: {reason}"));
@@ -534,7 +533,8 @@ fn check_bed(
                 );
             }
         }
-        let vol: f64 = (0..3).map(|a| (bed.region_max_m[a] - bed.region_min_m[a]).max(0.0)).product();
+        let vol: f64 =
+            (0..3).map(|a| (bed.region_max_m[a] - bed.region_min_m[a]).max(0.0)).product();
         let solid: f64 = spheres.iter().map(|(s, n)| s.volume_m3() * *n as f64).sum();
         if ok_all && vol > 0.0 && solid / vol > MAX_INSERTION_FRACTION {
             c.err(
@@ -729,7 +729,10 @@ fn overlaps(c: &mut Checker, list: &[ParticleSpec], good: &[usize], l: [f64; 3],
         }
     }
     if found > MAX_LISTED {
-        c.err("particles.list", format!("{} more overlapping pairs (not listed)", found - MAX_LISTED));
+        c.err(
+            "particles.list",
+            format!("{} more overlapping pairs (not listed)", found - MAX_LISTED),
+        );
     }
 }
 
@@ -804,7 +807,7 @@ fn check_oscillation(
                 c.err(&field, "needs gravity: θ = u*²/((σ−1) g d_m) is undefined for g = 0");
                 return None;
             }
-            if !t_ok || !(theta > 0.0) {
+            if !t_ok || theta.is_nan() || theta <= 0.0 {
                 return None;
             }
             match derive::amplitude_from_shields(theta, dm, sigma, g_mag, omega) {
@@ -824,7 +827,11 @@ fn check_oscillation(
 }
 
 /// The `dem` crate's stable step for the scene's law, world and lightest particle.
-fn dem_stable_step(s: &Scene, m_min: f64, r_min: f64) -> Result<dem::StableStep, crate::CouplerError> {
+fn dem_stable_step(
+    s: &Scene,
+    m_min: f64,
+    r_min: f64,
+) -> Result<dem::StableStep, crate::CouplerError> {
     let law = super::to_dem::contact_law(s)?;
     let world = super::to_dem::world(s, !s.physics.fluid)?;
     let params = dem::DemParams { courant: s.coupling.substep_safety_factor, ..Default::default() };

@@ -11,14 +11,21 @@
 
 use std::time::Instant;
 
-use fluid::{BoundaryKind, Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid};
+use fluid::{Boundaries, BoundaryKind, FaceField, FluidParams, FluidSolver, FluidState, Grid};
 
 use super::{Check, Size};
 use crate::CouplerError;
 
 const CASE: &str = "channel";
 
-fn check(metric: String, value: f64, reference: f64, tolerance: f64, unit: &str, wall: f64) -> Check {
+fn check(
+    metric: String,
+    value: f64,
+    reference: f64,
+    tolerance: f64,
+    unit: &str,
+    wall: f64,
+) -> Check {
     Check {
         case: CASE.into(),
         metric,
@@ -45,11 +52,18 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     Ok(checks)
 }
 
-fn setup(ny: usize, wall: BoundaryKind) -> Result<(Grid, FluidSolver, FluidState, FaceField, f64, f64), CouplerError> {
+fn setup(
+    ny: usize,
+    wall: BoundaryKind,
+) -> Result<(Grid, FluidSolver, FluidState, FaceField, f64, f64), CouplerError> {
     let h = 0.01;
     let nu = 1.0e-6;
     let grid = Grid::new([2, ny, 2], h / ny as f64, [0.0; 3])?;
-    let params = FluidParams { kinematic_viscosity_m2_s: nu, gravity_m_s2: [0.0; 3], ..FluidParams::default() };
+    let params = FluidParams {
+        kinematic_viscosity_m2_s: nu,
+        gravity_m_s2: [0.0; 3],
+        ..FluidParams::default()
+    };
     let mu = params.dynamic_viscosity_pa_s();
     let rho = params.density_kg_m3;
     let mut b = Boundaries::periodic();
@@ -84,8 +98,22 @@ fn poiseuille(ny: usize) -> Result<Vec<Check>, CouplerError> {
     }
     let wall = t0.elapsed().as_secs_f64();
     Ok(vec![
-        check(format!("Poiseuille: max |u − u_exact| / u_max, {ny} cells across"), err, 0.0, 0.005, "1", wall),
-        check(format!("Poiseuille: max relative divergence, {ny} cells"), max_div, 0.0, 1e-10, "1", wall),
+        check(
+            format!("Poiseuille: max |u − u_exact| / u_max, {ny} cells across"),
+            err,
+            0.0,
+            0.005,
+            "1",
+            wall,
+        ),
+        check(
+            format!("Poiseuille: max relative divergence, {ny} cells"),
+            max_div,
+            0.0,
+            1e-10,
+            "1",
+            wall,
+        ),
     ])
 }
 
@@ -102,7 +130,14 @@ fn free_slip(ny: usize) -> Result<Vec<Check>, CouplerError> {
     let spread = us.iter().fold(0.0_f64, |a, u| a.max((u - mean).abs())) / mean.abs();
     let wall = t0.elapsed().as_secs_f64();
     Ok(vec![
-        check("free-slip: max |u − mean| / mean across the channel".into(), spread, 0.0, 1e-12, "1", wall),
+        check(
+            "free-slip: max |u − mean| / mean across the channel".into(),
+            spread,
+            0.0,
+            1e-12,
+            "1",
+            wall,
+        ),
         check("free-slip: mean u / (F t / ρ)".into(), mean / expected, 1.0, 1e-10, "1", wall),
     ])
 }

@@ -20,7 +20,14 @@ use crate::CouplerError;
 
 const CASE: &str = "projection";
 
-fn check(metric: String, value: f64, reference: f64, tolerance: f64, unit: &str, wall: f64) -> Check {
+fn check(
+    metric: String,
+    value: f64,
+    reference: f64,
+    tolerance: f64,
+    unit: &str,
+    wall: f64,
+) -> Check {
     Check {
         case: CASE.into(),
         metric,
@@ -38,7 +45,11 @@ fn pseudo(i: usize) -> f64 {
     ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
 }
 
-fn setup(n: usize, ratio: f64, solver: PressureSolver) -> Result<(Grid, FluidSolver, FluidState), CouplerError> {
+fn setup(
+    n: usize,
+    ratio: f64,
+    solver: PressureSolver,
+) -> Result<(Grid, FluidSolver, FluidState), CouplerError> {
     let l = 0.04;
     let grid = Grid::new([n; 3], l / n as f64, [0.0; 3])?;
     let params = FluidParams { pressure_solver: solver, ..FluidParams::default() };
@@ -88,11 +99,14 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         let t0 = Instant::now();
         let (grid, mut s, mut state) = setup(n, ratio, solver)?;
         state.velocity_m_s.set_from(&grid, |a, x| {
-            let h = ((x[0] * 1e4) as usize) * 7919 + ((x[1] * 1e4) as usize) * 104729 + ((x[2] * 1e4) as usize) * 1299709;
+            let h = ((x[0] * 1e4) as usize) * 7919
+                + ((x[1] * 1e4) as usize) * 104729
+                + ((x[2] * 1e4) as usize) * 1299709;
             0.1 * pseudo(h + a.index())
         });
         let d = s.project(&mut state, 1e-3)?;
-        let label = if ratio == 1.0 { "direct (constant density)".to_string() } else { name(solver) };
+        let label =
+            if ratio == 1.0 { "direct (constant density)".to_string() } else { name(solver) };
         checks.push(check(
             format!("max relative divergence after one projection, density ratio {ratio}, {label}, {n}^3"),
             d.divergence_relative,

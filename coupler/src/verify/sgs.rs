@@ -23,7 +23,14 @@ use crate::CouplerError;
 
 const CASE: &str = "sgs";
 
-fn check(metric: String, value: f64, reference: f64, tolerance: f64, unit: &str, wall: f64) -> Check {
+fn check(
+    metric: String,
+    value: f64,
+    reference: f64,
+    tolerance: f64,
+    unit: &str,
+    wall: f64,
+) -> Check {
     Check {
         case: CASE.into(),
         metric,
@@ -90,7 +97,8 @@ fn hand_strain() -> Result<Check, CouplerError> {
         }
     }
     Ok(check(
-        "eddy viscosity of a uniform strain field vs (Cs Δ)^2 sqrt(2 S:S), max relative error".into(),
+        "eddy viscosity of a uniform strain field vs (Cs Δ)^2 sqrt(2 S:S), max relative error"
+            .into(),
         err,
         0.0,
         1e-12,
@@ -115,7 +123,14 @@ fn van_driest() -> Result<Check, CouplerError> {
     let cs = 0.1;
     let mut nu_t = vec![0.0; grid.len()];
     let mut partials = vec![0.0; grid.n[2] + 2];
-    fluid::sgs::eddy_viscosity(&grid, &vel, cs, Some((utau, nu, fluid::sgs::no_slip_y(&b))), &mut nu_t, &mut partials);
+    fluid::sgs::eddy_viscosity(
+        &grid,
+        &vel,
+        cs,
+        Some((utau, nu, fluid::sgs::no_slip_y(&b))),
+        &mut nu_t,
+        &mut partials,
+    );
     // Hand computation at the first cell: |S| = γ (averaging S12² over the 4 edges: two at the
     // wall with ∂u/∂y = 2u0/Δ = γ, two above with γ), u_τ = √(ν γ).
     let gamma = u0 / (0.5 * grid.dx_m);
@@ -125,7 +140,9 @@ fn van_driest() -> Result<Check, CouplerError> {
     let expected = (cs * grid.dx_m * damp).powi(2) * gamma;
     let got = nu_t[grid.index(1, 0, 1)];
     Ok(check(
-        format!("van Driest damped eddy viscosity at the first cell (y+ = {yplus:.2}), relative error"),
+        format!(
+            "van Driest damped eddy viscosity at the first cell (y+ = {yplus:.2}), relative error"
+        ),
         (got - expected).abs() / expected,
         0.0,
         1e-12,
@@ -182,7 +199,9 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
     let wall_none = t1.elapsed().as_secs_f64();
     Ok(vec![
         check(
-            format!("TGV Re 1600, {n}^3: E(10) with model / E(10) without (< 1: the model dissipates)"),
+            format!(
+                "TGV Re 1600, {n}^3: E(10) with model / E(10) without (< 1: the model dissipates)"
+            ),
             ratio / ratio_none,
             0.5,
             0.5,
@@ -190,7 +209,9 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
             wall + wall_none,
         ),
         check(
-            format!("TGV Re 1600, {n}^3, Cs 0.17: steps in which kinetic energy increased (of {steps})"),
+            format!(
+                "TGV Re 1600, {n}^3, Cs 0.17: steps in which kinetic energy increased (of {steps})"
+            ),
             increases as f64,
             0.0,
             0.0,
@@ -198,7 +219,10 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
             wall,
         ),
         check(
-            format!("TGV Re 1600, {n}^3: E(t=10)/E(first step) bounded in (0, 1) (max nu_t/nu = {:.1})", max_nut * 1600.0),
+            format!(
+                "TGV Re 1600, {n}^3: E(t=10)/E(first step) bounded in (0, 1) (max nu_t/nu = {:.1})",
+                max_nut * 1600.0
+            ),
             ratio,
             0.5,
             0.5,

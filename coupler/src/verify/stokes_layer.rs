@@ -23,7 +23,14 @@ use crate::CouplerError;
 
 const CASE: &str = "stokes-layer";
 
-fn check(metric: String, value: f64, reference: f64, tolerance: f64, unit: &str, wall: f64) -> Check {
+fn check(
+    metric: String,
+    value: f64,
+    reference: f64,
+    tolerance: f64,
+    unit: &str,
+    wall: f64,
+) -> Check {
     Check {
         case: CASE.into(),
         metric,
@@ -71,11 +78,14 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
         let eta = y / delta;
         u0 * ((omega * t).sin() - (-eta).exp() * (omega * t - eta).sin())
     };
-    state.velocity_m_s.set_from(&grid, |a, x| if a == fluid::Axis::X { exact(x[1], 0.0) } else { 0.0 });
+    state
+        .velocity_m_s
+        .set_from(&grid, |a, x| if a == fluid::Axis::X { exact(x[1], 0.0) } else { 0.0 });
     let force = FaceField::zeros(&grid);
     // Δt from the stability limits at the peak free-stream speed (t = T/4).
     let mut peak = FluidState::at_rest(&grid, rho);
-    peak.velocity_m_s.set_from(&grid, |a, x| if a == fluid::Axis::X { exact(x[1], period / 4.0) } else { 0.0 });
+    peak.velocity_m_s
+        .set_from(&grid, |a, x| if a == fluid::Axis::X { exact(x[1], period / 4.0) } else { 0.0 });
     let steps = (period / solver.stable_dt(&peak)).ceil() as usize;
     let dt = period / steps as f64;
     // First harmonic of u(y) and of the wall shear over the last period (trapezoid in time).
@@ -83,18 +93,19 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
     let mut b = vec![0.0; ny];
     let (mut sa, mut sb) = (0.0, 0.0);
     let mut max_div = 0.0_f64;
-    let sample = |st: &FluidState, w: f64, a: &mut [f64], b: &mut [f64], sa: &mut f64, sb: &mut f64| {
-        let (s, c) = ((omega * st.t_s).sin(), (omega * st.t_s).cos());
-        for j in 0..ny {
-            let u = st.velocity_m_s.c[0][grid.index(0, j, 0)];
-            a[j] += w * u * s;
-            b[j] += w * u * c;
-        }
-        // The scheme's own wall stress / μ: (u₀ − u_ghost)/Δ = 2u₀/Δ.
-        let shear = 2.0 * st.velocity_m_s.c[0][grid.index(0, 0, 0)] / dx;
-        *sa += w * shear * s;
-        *sb += w * shear * c;
-    };
+    let sample =
+        |st: &FluidState, w: f64, a: &mut [f64], b: &mut [f64], sa: &mut f64, sb: &mut f64| {
+            let (s, c) = ((omega * st.t_s).sin(), (omega * st.t_s).cos());
+            for j in 0..ny {
+                let u = st.velocity_m_s.c[0][grid.index(0, j, 0)];
+                a[j] += w * u * s;
+                b[j] += w * u * c;
+            }
+            // The scheme's own wall stress / μ: (u₀ − u_ghost)/Δ = 2u₀/Δ.
+            let shear = 2.0 * st.velocity_m_s.c[0][grid.index(0, 0, 0)] / dx;
+            *sa += w * shear * s;
+            *sb += w * shear * c;
+        };
     for n in 0..periods * steps {
         if n == (periods - 1) * steps {
             sample(&state, 0.5, &mut a, &mut b, &mut sa, &mut sb);
@@ -116,7 +127,11 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
         let dphi = (bj.atan2(aj) - be.atan2(ae)) / (2.0 * PI);
         phase_err = phase_err.max(dphi.abs());
         if std::env::var("STOKES_DEBUG").is_ok() {
-            eprintln!("j {j} eta {eta:.3} amp {:.5} exact {:.5} dphi {dphi:.5}", (aj * aj + bj * bj).sqrt() / u0, (ae * ae + be * be).sqrt() / u0);
+            eprintln!(
+                "j {j} eta {eta:.3} amp {:.5} exact {:.5} dphi {dphi:.5}",
+                (aj * aj + bj * bj).sqrt() / u0,
+                (ae * ae + be * be).sqrt() / u0
+            );
         }
     }
     let lead_deg = (sb * norm).atan2(sa * norm).to_degrees();
@@ -124,8 +139,22 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
     let tag = format!("delta/dx = {per_delta}, {steps} steps/period");
     Ok(vec![
         check(format!("max amplitude error of u(y) / U, {tag}"), amp_err, 0.0, 0.01, "1", wall),
-        check(format!("max phase error of u(y) as a fraction of the period, {tag}"), phase_err, 0.0, 0.01, "1", wall),
-        check(format!("wall-shear phase lead over the free stream, {tag}"), lead_deg, 45.0, 1.0, "deg", wall),
+        check(
+            format!("max phase error of u(y) as a fraction of the period, {tag}"),
+            phase_err,
+            0.0,
+            0.01,
+            "1",
+            wall,
+        ),
+        check(
+            format!("wall-shear phase lead over the free stream, {tag}"),
+            lead_deg,
+            45.0,
+            1.0,
+            "deg",
+            wall,
+        ),
         check(format!("max relative divergence, {tag}"), max_div, 0.0, 1e-10, "1", wall),
     ])
 }

@@ -123,7 +123,10 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         let order = (w[0].1 / w[1].1).ln() / 2f64.ln();
         checks.push(Check {
             case: CASE.into(),
-            metric: format!("observed order of the L2 error, {}^3 -> {}^3 (>= 1.9)", w[0].0, w[1].0),
+            metric: format!(
+                "observed order of the L2 error, {}^3 -> {}^3 (>= 1.9)",
+                w[0].0, w[1].0
+            ),
             value: order,
             reference: 2.0,
             tolerance: 0.1,
