@@ -9,6 +9,15 @@ use crate::convert::{from_glam, pose};
 use crate::neighbor::PairForce;
 use crate::particles::{Quat, Vec3};
 
+/// Numerical options of the kernels.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Numerics {
+    /// Step for the onset/release quadrature (0 = off).
+    pub dt_band: f64,
+    /// LIGGGHTS form of the Coulomb limit (spring only).
+    pub spring_only: bool,
+}
+
 /// One body's kinematic state as seen by a kernel.
 #[derive(Clone, Copy)]
 pub(crate) struct Body<'a> {
@@ -31,10 +40,10 @@ pub(crate) struct Body<'a> {
 /// t_n + Δt/2]; scaling it by the fraction φ = clamp(½ + δ/(|v_n|Δt), 0, 1) of that interval
 /// spent in contact (linear δ(t)) makes the impulse error second order instead of first.
 #[inline(always)]
-fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64, r_eff: f64, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> (Vec3, f64) {
+fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64, r_eff: f64, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> (Vec3, f64) {
     let c = law.coeffs(delta, m_eff, r_eff);
     let vn = vrel.dot(&n);
-    let (phi, delta_eff) = if dt_band > 0.0 && law.is_linear() { onset_weights(delta, vn, dt_band) } else { (1.0, delta) };
+    let (phi, delta_eff) = if num.dt_band > 0.0 && law.is_linear() { onset_weights(delta, vn, num.dt_band) } else { (1.0, delta) };
     let fn_mag = c.k_n * delta_eff - c.c_n * vn * phi;
     let vt = vrel - n * vn;
     // Rotate the history into the current tangent plane, keeping its length.
@@ -47,9 +56,23 @@ fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64,
         }
     }
     x += vt * dt_hist;
+    let limit = law.friction * fn_mag.abs();
+    if num.spring_only {
+        // LIGGGHTS form: only the spring is limited; the dashpot acts while sticking.
+        let mut ft = -x * c.k_t;
+        let fs2 = ft.norm_squared();
+        if fs2 > limit * limit {
+            let s = limit / fs2.sqrt();
+            ft *= s;
+            x *= s;
+        } else {
+            ft -= vt * c.c_t;
+        }
+        *xi = x;
+        return (n * fn_mag + ft, fn_mag.abs());
+    }
     let mut ft = -x * c.k_t - vt * c.c_t;
     let ft2 = ft.norm_squared();
-    let limit = law.friction * fn_mag.abs();
     if ft2 > limit * limit {
         // Sliding: the total tangential force (spring + dashpot) is cut back to the Coulomb
         // limit and the spring set consistently (as LAMMPS gran/hooke/history).
@@ -109,17 +132,17 @@ fn release_band(law: &ContactLaw, n: Vec3, gap: f64, vn: f64, m_eff: f64, r_eff:
 
 /// Ball–ball contact; `d` = x_b − x_a (minimum image).
 #[inline(always)]
-pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> PairForce {
+pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
     let rs = a.r + b.r;
     let r2 = d.norm_squared();
     if r2 >= rs * rs {
         *xi = Vec3::zeros();
-        if dt_band > 0.0 {
+        if num.dt_band > 0.0 {
             let dist = r2.sqrt();
             let n = d / dist;
             let vn = (b.v - a.v).dot(&n);
             let m_eff = a.m * b.m / (a.m + b.m);
-            if let Some(f) = release_band(law, n, dist - rs, vn, m_eff, a.r * b.r / rs, dt_band) {
+            if let Some(f) = release_band(law, n, dist - rs, vn, m_eff, a.r * b.r / rs, num.dt_band) {
                 return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
             }
         }
@@ -133,14 +156,14 @@ pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut 
     let vrel = (b.v - a.v) - (b.w * lb + a.w * la).cross(&n);
     let m_eff = a.m * b.m / (a.m + b.m);
     let r_eff = a.r * b.r / rs;
-    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, dt_band);
+    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, num);
     let nf = n.cross(&f);
     let tr = rolling_torque(law, &a.w, &b.w, r_eff, fn_abs);
     PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr }
 }
 
 /// Contact of two bodies of which at least one is convex (parry3d query); `d` = x_b − x_a.
-pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> PairForce {
+pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
     let rs = a.r + b.r;
     if d.norm_squared() >= rs * rs {
         *xi = Vec3::zeros();
@@ -167,7 +190,7 @@ pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mu
     let vrel = (b.v + b.w.cross(&rb)) - (a.v + a.w.cross(&ra));
     let m_eff = a.m * b.m / (a.m + b.m);
     let r_eff = a.r * b.r / rs;
-    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, dt_band);
+    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, num);
     let tr = rolling_torque(law, &a.w, &b.w, r_eff, fn_abs);
     PairForce { f, ta: ra.cross(&(-f)) + tr, tb: rb.cross(&f) - tr }
 }
@@ -175,12 +198,12 @@ pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mu
 /// Force and torque on a body from a plane wall (point `p0`, inward unit normal `nw`).
 /// Convex bodies touch at their deepest vertex.
 #[inline(always)]
-pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: Option<&[Vec3]>, xi: &mut Vec3, dt_hist: f64, dt_band: f64) -> (Vec3, Vec3) {
+pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: Option<&[Vec3]>, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> (Vec3, Vec3) {
     let s = (a.x - p0).dot(nw);
     if s >= a.r {
         *xi = Vec3::zeros();
-        if vertices.is_none() && dt_band > 0.0 {
-            if let Some(f) = release_band(law, *nw, s - a.r, a.v.dot(nw), a.m, a.r, dt_band) {
+        if vertices.is_none() && num.dt_band > 0.0 {
+            if let Some(f) = release_band(law, *nw, s - a.r, a.v.dot(nw), a.m, a.r, num.dt_band) {
                 return (f, Vec3::zeros());
             }
         }
@@ -213,7 +236,7 @@ pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: O
     // The wall is the first body (static, infinite mass); the particle is the second, so the
     // normal from wall to particle is +nw.
     let vrel = a.v + a.w.cross(&lever);
-    let (f, _) = cundall_strack(law, *nw, delta, vrel, a.m, a.r, xi, dt_hist, dt_band);
+    let (f, _) = cundall_strack(law, *nw, delta, vrel, a.m, a.r, xi, dt_hist, num);
     let t = lever.cross(&f);
     (f, t)
 }

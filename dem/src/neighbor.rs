@@ -159,12 +159,14 @@ impl CellList {
         let h_min = 2.0 * r_max + skin_m;
         let mut grid = Grid { n: [1; 3], inv_h: [0.0; 3] };
         for a in 0..3 {
-            if world.periodic[a] && ext[a] < 2.0 * h_min {
+            // Minimum image is exact for every contact when half the box exceeds the largest
+            // contact distance 2 r_max (pairs farther apart are never in contact).
+            if world.periodic[a] && ext[a] <= 4.0 * r_max {
                 return Err(DemError::InvalidParameter {
                     field: format!("world extent along periodic axis {a}"),
                     value: format!("{}", ext[a]),
-                    allowed: format!(">= {} m (twice the largest contact range)", 2.0 * h_min),
-                    reason: "the minimum-image convention needs the box to be at least twice the contact range".into(),
+                    allowed: format!("> {} m (twice the largest particle diameter)", 4.0 * r_max),
+                    reason: "the minimum-image convention needs the box to be more than twice the largest contact distance".into(),
                 });
             }
             let na = ((ext[a] / h_min).floor() as usize).clamp(1, 1 << 20);

@@ -27,11 +27,17 @@ pub struct DemParams {
     /// spent in contact. Both remove O(Δt) errors of the restitution; the continuous model is
     /// unchanged. `false` reproduces LIGGGHTS' first-order treatment. Default true.
     pub second_order_damping: bool,
+    /// Apply the Coulomb limit to the tangential spring only and add the tangential dashpot
+    /// while sticking (LIGGGHTS `tangential history`), instead of limiting spring + dashpot
+    /// together (Cundall–Strack as in LAMMPS `gran/hooke/history`, the default `false`). The
+    /// LIGGGHTS form lets the dashpot alone exceed μ|F_n| in the first step of a sliding
+    /// contact. Default false.
+    pub coulomb_spring_only: bool,
 }
 
 impl Default for DemParams {
     fn default() -> Self {
-        Self { skin_m: None, courant: 30.0, second_order_damping: true }
+        Self { skin_m: None, courant: 30.0, second_order_damping: true, coulomb_spring_only: false }
     }
 }
 
@@ -226,7 +232,7 @@ impl Dem {
         let ext = self.world.extent_m();
         let world = &self.world;
         let law = &self.law;
-        let band = if self.params.second_order_damping { dt_hist } else { 0.0 };
+        let band = forces::Numerics { dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 }, spring_only: self.params.coulomb_spring_only };
         let balls = p.all_balls();
         let cs = &mut p.contacts;
         let (pos, vel, om, ori, rad, mass, shape, shapes) = (&p.position_m, &cs.v_pred, &cs.w_pred, &p.orientation, &p.radius_m, &p.mass_kg, &p.shape, &p.shapes);
@@ -266,7 +272,7 @@ impl Dem {
         let nw = walls.len();
         let nws = nw.max(1);
         let wall_law = &self.wall_law;
-        let band = if self.params.second_order_damping { dt_hist } else { 0.0 };
+        let band = forces::Numerics { dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 }, spring_only: self.params.coulomb_spring_only };
         let cs = &mut p.contacts;
         if cs.wall_xi.len() != p.position_m.len() * nws {
             cs.wall_xi.resize(p.position_m.len() * nws, Vec3::zeros());

@@ -38,8 +38,20 @@ fn triad_gb_s(threads: usize, n: usize) -> f64 {
     })
 }
 
+/// CPU time (user + system, all threads) of this process, s, from /proc/self/stat (Linux; clock
+/// ticks of 1/100 s). `None` where unavailable.
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
 struct Result {
     ns_per_cell_projection: f64,
+    /// CPU time of all threads per cell per projection, ns (robust to other load).
+    cpu_ns_per_cell_projection: f64,
     poisson_share: f64,
     /// Shares of momentum, pressure (incl. Poisson), diagnostics.
     shares: [f64; 3],
@@ -87,6 +99,7 @@ fn bench(
     solver.step(&mut state, &force, dt).expect("warm-up step");
     let (mut total, mut poisson) = (0.0, 0.0);
     let mut shares = [0.0; 3];
+    let cpu0 = process_cpu_s();
     for _ in 0..steps {
         let dt = 0.5 * solver.stable_dt(&state);
         let d = solver.step(&mut state, &force, dt).expect("step");
@@ -96,11 +109,16 @@ fn bench(
         shares[1] += d.timings.pressure_s;
         shares[2] += d.timings.diagnostics_s;
     }
+    let cpu = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) => b - a,
+        _ => f64::NAN,
+    };
     for s in &mut shares {
         *s /= total;
     }
     Result {
         ns_per_cell_projection: total * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
+        cpu_ns_per_cell_projection: cpu * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
         poisson_share: poisson / total,
         shares,
     }
@@ -140,12 +158,13 @@ fn main() {
                     let r = bench(*n, b, variable, threads, steps);
                     let floor = FLOOR_BYTES_PER_CELL / bw[ti];
                     println!(
-                        "| {bname} | {}x{}x{} | {} | {threads} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
+                        "| {bname} | {}x{}x{} | {} | {threads} | {:.1} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
                         n[0],
                         n[1],
                         n[2],
                         if variable { "variable (1.318)" } else { "constant" },
                         r.ns_per_cell_projection,
+                        r.cpu_ns_per_cell_projection,
                         100.0 * r.poisson_share,
                         100.0 * r.shares[0],
                         100.0 * r.shares[1],

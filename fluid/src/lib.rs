@@ -39,7 +39,6 @@
 //! - Viscosity is given as `kinematic_viscosity_m2_s` of the pure fluid; μ = ρν is applied to
 //!   the mixture (the viscous term at a face is μ∇²u/ρ̄_face).
 //! - `FluidState` also carries `pressure_prev_pa` (for the Dodd–Ferrante extrapolation).
-//! - `ViscousTreatment` has only `Explicit` so far (Crank–Nicolson not implemented yet).
 //! - The integrator choice is RK3 or forward Euler (no AB2).
 //! - `FluidParams::threads` chooses the solver's own rayon pool size (results do not depend
 //!   on it).
@@ -55,6 +54,7 @@ pub mod poisson;
 pub mod sgs;
 pub mod solver;
 pub mod state;
+pub mod viscous;
 
 pub use diagnostics::{StageTimings, StepDiagnostics};
 pub use error::FluidError;

@@ -20,6 +20,9 @@ pub struct RhsTerms {
     pub gravity: [f64; 3],
     /// Oscillatory forcing density ρUΩcos(Ωt) at the stage time, N/m³ (along x).
     pub oscillatory_n_m3: f64,
+    /// Kinematic viscosity treated implicitly elsewhere (Crank–Nicolson), m²/s; subtracted
+    /// from the explicit molecular term here. 0 for explicit viscosity.
+    pub nu_implicit: f64,
 }
 
 /// Writes H = −C(u) + viscous + body terms into `h` at every unknown face (other entries are
@@ -58,6 +61,7 @@ fn component<const C: usize>(
     let oc = s[C];
     let q = 0.25 / g.dx_m;
     let lap = t.mu / (g.dx_m * g.dx_m);
+    let lap_imp = t.nu_implicit / (g.dx_m * g.dx_m);
     let uc = &vel.c[C];
     let osc = if C == 0 { t.oscillatory_n_m3 } else { 0.0 };
     let grav = t.gravity[C];
@@ -96,7 +100,8 @@ fn component<const C: usize>(
                                 - (zm[i] + m) * (c2[i] + d2[i]));
                         let diff = xp[i] + xm[i] + yp[i] + ym[i] + zp[i] + zm[i] - 6.0 * m;
                         let rf = 0.5 * (rc[i] + rm[i]);
-                        let hv = -conv + (lap * diff + (rf - t.rho) * grav + osc + f[i]) / rf;
+                        let hv = -conv + (lap * diff + (rf - t.rho) * grav + osc + f[i]) / rf
+                            - lap_imp * diff;
                         (hv, conv)
                     }};
                 }

@@ -51,6 +51,10 @@ pub enum Integrator {
 pub enum ViscousTreatment {
     /// Explicit, in the Runge–Kutta right-hand side; Δt limited by ν Δt/Δ² ≤ `viscous_number`.
     Explicit,
+    /// Crank–Nicolson per RK stage, solved as a Helmholtz problem with the same transforms as
+    /// the pressure (3 extra direct solves per stage); removes the molecular viscous limit
+    /// (the SGS viscosity and, for non-uniform ρ̄, the remainder (μ/ρ̄ − ν)∇²u stay explicit).
+    CrankNicolson,
 }
 
 /// Pressure solver.

@@ -1,7 +1,10 @@
-//! Direct constant-coefficient Poisson solver ∇²p = f on the cell centres (CaNS approach):
-//! real FFT (half-complex) along periodic x/z, DCT-II/III along wall x/z, and a tridiagonal
-//! (Thomas) solve along y for walls (or a real FFT if y is periodic). O(N log N), no
-//! allocation per solve, rayon-parallel over planes with results independent of thread count.
+//! Direct constant-coefficient Poisson/Helmholtz solver (∇² − λ)x = f (CaNS approach): real
+//! FFT (half-complex) along periodic x/z, real trigonometric transforms along wall x/z (DCT-II
+//! for zero-gradient, DST-II for anti-mirrored ghosts, DST-IV/DCT-IV for mixed ends, DST-I for
+//! the wall-normal velocity on its faces), and a tridiagonal (Thomas) solve along y for walls
+//! (or a real FFT if y is periodic). O(N log N), no allocation per solve, rayon-parallel over
+//! planes with results independent of thread count. The pressure uses zero-gradient walls;
+//! the Crank–Nicolson viscous step uses the ghost rules of each velocity component.
 //!
 //! Discrete operator: the 7-point Laplacian (p_{i+1} − 2p_i + p_{i−1})/Δ² per axis, with
 //! periodic wrap or zero-gradient (ghost = interior) at walls — exactly the divergence of the
@@ -22,9 +25,51 @@ use crate::grid::{Axis, Boundaries, Grid};
 /// results do not depend on it: every line transform is independent).
 const GROUPS: usize = 16;
 
+/// Boundary behaviour of a field along one axis (what its ghost rule implies).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AxisKind {
+    /// Periodic.
+    Periodic,
+    /// Cell-centred, ghost = +interior at both ends (pressure; free-slip tangential velocity).
+    Neumann,
+    /// Cell-centred, ghost = −interior at both ends (no-slip tangential velocity).
+    Dirichlet,
+    /// Cell-centred, ghost −interior at the low end, +interior at the high end.
+    DirichletNeumann,
+    /// Cell-centred, ghost +interior at the low end, −interior at the high end.
+    NeumannDirichlet,
+    /// Face-located wall-normal velocity: entry 0 is the low wall (held 0), entries 1..n are
+    /// unknowns, the high wall (entry n) is 0.
+    FaceDirichlet,
+}
+
+impl AxisKind {
+    /// The kind of velocity component `comp` along `axis` for boundaries `b`.
+    pub fn of_velocity(b: &Boundaries, comp: usize, axis: usize) -> Self {
+        use crate::grid::BoundaryKind::*;
+        match (b.low[axis], b.high[axis]) {
+            (Periodic, _) => AxisKind::Periodic,
+            _ if comp == axis => AxisKind::FaceDirichlet,
+            (NoSlip, NoSlip) => AxisKind::Dirichlet,
+            (NoSlip, _) => AxisKind::DirichletNeumann,
+            (_, NoSlip) => AxisKind::NeumannDirichlet,
+            _ => AxisKind::Neumann,
+        }
+    }
+    /// The kind of a cell-centred scalar with zero-gradient walls (pressure).
+    pub fn of_pressure(b: &Boundaries, axis: usize) -> Self {
+        if b.is_periodic(Axis::ALL[axis]) { AxisKind::Periodic } else { AxisKind::Neumann }
+    }
+}
+
 enum LineKind {
     Periodic { fwd: Arc<dyn Fft<f64>>, inv: Arc<dyn Fft<f64>> },
-    Neumann { dct: Arc<dyn TransformType2And3<f64>> },
+    Dct2 { t: Arc<dyn TransformType2And3<f64>> },
+    Dst2 { t: Arc<dyn TransformType2And3<f64>> },
+    Dct4 { t: Arc<dyn rustdct::TransformType4<f64>> },
+    Dst4 { t: Arc<dyn rustdct::TransformType4<f64>> },
+    /// On entries 1..n (length n − 1); entry 0 stays 0.
+    Dst1 { t: Arc<dyn rustdct::Dst1<f64>> },
 }
 
 /// A real-to-real transform of length n that diagonalizes the 1-D second difference.
@@ -38,39 +83,44 @@ struct LineTransform {
 }
 
 impl LineTransform {
-    fn new(
-        n: usize,
-        periodic: bool,
-        ffts: &mut FftPlanner<f64>,
-        dcts: &mut DctPlanner<f64>,
-    ) -> Self {
+    fn new(n: usize, kind: AxisKind, ffts: &mut FftPlanner<f64>, dcts: &mut DctPlanner<f64>) -> Self {
         use std::f64::consts::PI;
-        if periodic {
-            let sigma = (0..n)
-                .map(|m| {
-                    let k = m.min(n - m) as f64;
-                    -4.0 * (PI * k / n as f64).sin().powi(2)
-                })
-                .collect();
-            Self {
-                n,
-                kind: LineKind::Periodic {
-                    fwd: ffts.plan_fft_forward(n),
-                    inv: ffts.plan_fft_inverse(n),
-                },
-                sigma,
-                norm: n as f64,
-            }
-        } else {
-            let sigma =
-                (0..n).map(|m| -4.0 * (PI * m as f64 / (2.0 * n as f64)).sin().powi(2)).collect();
-            Self {
-                n,
-                kind: LineKind::Neumann { dct: dcts.plan_dct2(n) },
-                sigma,
-                norm: n as f64 / 2.0,
-            }
-        }
+        let nf = n as f64;
+        let sin2 = |x: f64| -4.0 * x.sin().powi(2);
+        let (kind, sigma, norm): (LineKind, Vec<f64>, f64) = match kind {
+            AxisKind::Periodic => (
+                LineKind::Periodic { fwd: ffts.plan_fft_forward(n), inv: ffts.plan_fft_inverse(n) },
+                (0..n).map(|m| sin2(PI * m.min(n - m) as f64 / nf)).collect(),
+                nf,
+            ),
+            AxisKind::Neumann => (
+                LineKind::Dct2 { t: dcts.plan_dct2(n) },
+                (0..n).map(|m| sin2(PI * m as f64 / (2.0 * nf))).collect(),
+                nf / 2.0,
+            ),
+            AxisKind::Dirichlet => (
+                LineKind::Dst2 { t: dcts.plan_dst2(n) },
+                (0..n).map(|m| sin2(PI * (m + 1) as f64 / (2.0 * nf))).collect(),
+                nf / 2.0,
+            ),
+            AxisKind::DirichletNeumann => (
+                LineKind::Dst4 { t: dcts.plan_dst4(n) },
+                (0..n).map(|m| sin2(PI * (2 * m + 1) as f64 / (4.0 * nf))).collect(),
+                nf / 2.0,
+            ),
+            AxisKind::NeumannDirichlet => (
+                LineKind::Dct4 { t: dcts.plan_dct4(n) },
+                (0..n).map(|m| sin2(PI * (2 * m + 1) as f64 / (4.0 * nf))).collect(),
+                nf / 2.0,
+            ),
+            AxisKind::FaceDirichlet => (
+                LineKind::Dst1 { t: dcts.plan_dst1(n - 1) },
+                // Index 0 is the wall entry: give it a non-zero dummy eigenvalue (its value is 0).
+                std::iter::once(-1.0).chain((1..n).map(|m| sin2(PI * m as f64 / (2.0 * nf)))).collect(),
+                nf / 2.0,
+            ),
+        };
+        Self { n, kind, sigma, norm }
     }
 
     fn scratch_len(&self) -> (usize, usize) {
@@ -78,7 +128,9 @@ impl LineTransform {
             LineKind::Periodic { fwd, inv } => {
                 (fwd.get_inplace_scratch_len().max(inv.get_inplace_scratch_len()), 0)
             }
-            LineKind::Neumann { dct } => (0, dct.get_scratch_len()),
+            LineKind::Dct2 { t } | LineKind::Dst2 { t } => (0, t.get_scratch_len()),
+            LineKind::Dct4 { t } | LineKind::Dst4 { t } => (0, t.get_scratch_len()),
+            LineKind::Dst1 { t } => (0, t.get_scratch_len()),
         }
     }
 
@@ -94,23 +146,6 @@ impl LineTransform {
     ) {
         let n = self.n;
         match &self.kind {
-            LineKind::Neumann { dct } => {
-                let buf = &mut s.real[..n];
-                for l in 0..count {
-                    let o = start(l);
-                    for m in 0..n {
-                        buf[m] = data[o + m * stride];
-                    }
-                    if forward {
-                        dct.process_dct2_with_scratch(buf, &mut s.dct_scratch);
-                    } else {
-                        dct.process_dct3_with_scratch(buf, &mut s.dct_scratch);
-                    }
-                    for m in 0..n {
-                        data[o + m * stride] = buf[m];
-                    }
-                }
-            }
             LineKind::Periodic { fwd, inv } => {
                 let z = &mut s.cplx[..n];
                 let mut l = 0;
@@ -135,6 +170,30 @@ impl LineTransform {
                         }
                     }
                     l += 2;
+                }
+            }
+            real => {
+                let first = usize::from(matches!(real, LineKind::Dst1 { .. }));
+                let buf = &mut s.real[first..n];
+                let sc = &mut s.dct_scratch;
+                for l in 0..count {
+                    let o = start(l);
+                    for m in first..n {
+                        buf[m - first] = data[o + m * stride];
+                    }
+                    match (real, forward) {
+                        (LineKind::Dct2 { t }, true) => t.process_dct2_with_scratch(buf, sc),
+                        (LineKind::Dct2 { t }, false) => t.process_dct3_with_scratch(buf, sc),
+                        (LineKind::Dst2 { t }, true) => t.process_dst2_with_scratch(buf, sc),
+                        (LineKind::Dst2 { t }, false) => t.process_dst3_with_scratch(buf, sc),
+                        (LineKind::Dct4 { t }, _) => t.process_dct4_with_scratch(buf, sc),
+                        (LineKind::Dst4 { t }, _) => t.process_dst4_with_scratch(buf, sc),
+                        (LineKind::Dst1 { t }, _) => t.process_dst1_with_scratch(buf, sc),
+                        (LineKind::Periodic { .. }, _) => {}
+                    }
+                    for m in first..n {
+                        data[o + m * stride] = buf[m - first];
+                    }
                 }
             }
         }
@@ -203,6 +262,8 @@ pub struct PoissonSolver {
     tz: LineTransform,
     /// Transform along y when y is periodic; `None` = walls, Thomas solve.
     ty: Option<LineTransform>,
+    /// Kind along y (end rules of the Thomas solve).
+    ky: AxisKind,
     /// Work array in B layout [j][k][i] (input and output of [`Self::solve`]).
     b: Vec<f64>,
     /// Work array in A layout [k][j][i].
@@ -211,16 +272,27 @@ pub struct PoissonSolver {
 }
 
 impl PoissonSolver {
-    /// Plans the transforms and allocates the work arrays for `grid` and `bounds`.
+    /// The pressure solver (zero-gradient walls) for `grid` and `bounds`.
     pub fn new(grid: &Grid, bounds: &Boundaries) -> Self {
+        let k = |a| AxisKind::of_pressure(bounds, a);
+        Self::with_kinds(grid, [k(0), k(1), k(2)])
+    }
+
+    /// The Helmholtz solver for velocity component `comp` (its ghost rules on each axis).
+    pub fn for_velocity(grid: &Grid, bounds: &Boundaries, comp: usize) -> Self {
+        let k = |a| AxisKind::of_velocity(bounds, comp, a);
+        Self::with_kinds(grid, [k(0), k(1), k(2)])
+    }
+
+    /// Plans the transforms and allocates the work arrays for the given per-axis kinds.
+    pub fn with_kinds(grid: &Grid, kinds: [AxisKind; 3]) -> Self {
         let mut ffts = FftPlanner::new();
         let mut dcts = DctPlanner::new();
         let n = grid.n;
-        let tx = LineTransform::new(n[0], bounds.is_periodic(Axis::X), &mut ffts, &mut dcts);
-        let tz = LineTransform::new(n[2], bounds.is_periodic(Axis::Z), &mut ffts, &mut dcts);
-        let ty = bounds
-            .is_periodic(Axis::Y)
-            .then(|| LineTransform::new(n[1], true, &mut ffts, &mut dcts));
+        let tx = LineTransform::new(n[0], kinds[0], &mut ffts, &mut dcts);
+        let tz = LineTransform::new(n[2], kinds[2], &mut ffts, &mut dcts);
+        let ty = (kinds[1] == AxisKind::Periodic)
+            .then(|| LineTransform::new(n[1], AxisKind::Periodic, &mut ffts, &mut dcts));
         let nmax = n[0].max(n[1]).max(n[2]);
         let mut fs = 0;
         let mut ds = 0;
@@ -245,6 +317,7 @@ impl PoissonSolver {
             tx,
             tz,
             ty,
+            ky: kinds[1],
             b: vec![0.0; cells],
             a: vec![0.0; cells],
             scratch,
@@ -266,6 +339,13 @@ impl PoissonSolver {
 
     /// Solves ∇²p = f in place in the B array.
     pub fn solve(&mut self) {
+        self.solve_helmholtz(0.0);
+    }
+
+    /// Solves (∇² − λ)x = f in place in the B array, λ ≥ 0 in 1/m².
+    pub fn solve_helmholtz(&mut self, lambda: f64) {
+        let shift = lambda * self.dx2;
+        let ky = self.ky;
         let [nx, ny, nz] = self.n;
         let plane_b = nx * nz;
         let plane_a = nx * ny;
@@ -301,11 +381,11 @@ impl PoissonSolver {
                         plane[j * nx..][..nx].copy_from_slice(src);
                     }
                     match ty {
-                        None => thomas_plane(plane, &mut s.cprime, nx, ny, sx, sz[k], scale),
+                        None => thomas_plane(plane, &mut s.cprime, nx, ny, sx, sz[k] - shift, scale, ky),
                         Some(t) => {
                             t.lines(plane, nx, |c| c, nx, true, s);
                             for j in 0..ny {
-                                let sy = t.sigma[j] + sz[k];
+                                let sy = t.sigma[j] + sz[k] - shift;
                                 for (i, v) in plane[j * nx..][..nx].iter_mut().enumerate() {
                                     let lam = sx[i] + sy;
                                     *v = if lam.abs() < 1e-14 { 0.0 } else { *v * scale / lam };
@@ -336,9 +416,9 @@ impl PoissonSolver {
     }
 }
 
-/// Thomas solve along y (rows of the x–y plane) for all x modes at once, zero-gradient ends:
-/// (p_{j−1} − 2p_j + p_{j+1}) + (σx + σz) p_j = scale·f_j. A singular (mean) mode gets 0 in the
-/// last row.
+/// Thomas solve along y (rows of the x–y plane) for all x modes at once:
+/// (p_{j−1} − 2p_j + p_{j+1}) + (σx + σz − λΔ²) p_j = scale·f_j with the end rows modified by
+/// the ghost rule of `ky`. A singular (mean) mode gets 0 in the last row.
 fn thomas_plane(
     d: &mut [f64],
     cp: &mut [f64],
@@ -347,10 +427,26 @@ fn thomas_plane(
     sx: &[f64],
     szk: f64,
     scale: f64,
+    ky: AxisKind,
 ) {
+    // Diagonal corrections at the low and high ends from the ghost rule.
+    let (lo, hi) = match ky {
+        AxisKind::Neumann => (1.0, 1.0),
+        AxisKind::Dirichlet => (-1.0, -1.0),
+        AxisKind::DirichletNeumann => (-1.0, 1.0),
+        AxisKind::NeumannDirichlet => (1.0, -1.0),
+        AxisKind::FaceDirichlet | AxisKind::Periodic => (0.0, 0.0),
+    };
+    let wall_row = ky == AxisKind::FaceDirichlet;
     for j in 0..ny {
-        let ends = if j == 0 { 1.0 } else { 0.0 } + if j == ny - 1 { 1.0 } else { 0.0 };
+        let ends = if j == 0 { lo } else { 0.0 } + if j == ny - 1 { hi } else { 0.0 };
         let base = -2.0 + ends + szk;
+        if j == 0 && wall_row {
+            // Row 0 is the wall face: x₀ = 0 (identity row, no coupling upward).
+            d[..nx].fill(0.0);
+            cp[..nx].fill(0.0);
+            continue;
+        }
         let (before, rest) = d.split_at_mut(j * nx);
         let row = &mut rest[..nx];
         let (cbefore, crest) = cp.split_at_mut(j * nx);
@@ -413,6 +509,54 @@ mod tests {
         let fmax = f.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let err = f.iter().zip(&f2).fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
         assert!(err < 1e-11 * fmax, "{n:?} {b:?}: residual {err:e} vs {fmax:e}");
+    }
+
+    /// (∇² − λ)u on the unknown faces of component `comp` (ghosts filled by the bc rules).
+    fn check_velocity(n: [usize; 3], b: Boundaries, comp: usize) {
+        let g = Grid::new(n, 0.1, [0.0; 3]).expect("valid grid");
+        let lambda = 2.5 / (g.dx_m * g.dx_m);
+        let mut u = (0..g.len()).map(|i| pseudo(i + 7)).collect::<Vec<_>>();
+        bc::fill_velocity(&g, &b, comp, &mut u);
+        let r = ops::face_ranges(&g, &b, comp);
+        let s = g.strides();
+        let inv = 1.0 / (g.dx_m * g.dx_m);
+        let mut f = vec![0.0; g.len()];
+        for kp in r[2].0..r[2].1 {
+            for jp in r[1].0..r[1].1 {
+                for ip in r[0].0..r[0].1 {
+                    let c = ip + jp * s[1] + kp * s[2];
+                    let lap: f64 = s.iter().map(|&o| u[c + o] + u[c - o] - 2.0 * u[c]).sum();
+                    f[c] = lap * inv - lambda * u[c];
+                }
+            }
+        }
+        let mut solver = PoissonSolver::for_velocity(&g, &b, comp);
+        ops::padded_to_b(&g, &f, 1.0, solver.rhs_mut());
+        solver.solve_helmholtz(lambda);
+        let mut q = vec![0.0; g.len()];
+        ops::b_to_padded(&g, solver.solution(), 1.0, &mut q);
+        let mut err = 0.0_f64;
+        for kp in r[2].0..r[2].1 {
+            for jp in r[1].0..r[1].1 {
+                for ip in r[0].0..r[0].1 {
+                    let c = ip + jp * s[1] + kp * s[2];
+                    err = err.max((q[c] - u[c]).abs());
+                }
+            }
+        }
+        assert!(err < 1e-12, "{n:?} {b:?} component {comp}: max error {err:e}");
+    }
+
+    #[test]
+    fn helmholtz_solver_inverts_each_velocity_component() {
+        use BoundaryKind::*;
+        let mixed = Boundaries { low: [NoSlip, NoSlip, FreeSlip], high: [FreeSlip, FreeSlip, NoSlip] };
+        for b in [Boundaries::periodic(), Boundaries::sheet_flow(), Boundaries::closed_box(), mixed] {
+            for comp in 0..3 {
+                check_velocity([8, 6, 7], b, comp);
+                check_velocity([5, 9, 6], b, comp);
+            }
+        }
     }
 
     #[test]

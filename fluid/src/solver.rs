@@ -20,9 +20,10 @@ use rayon::prelude::*;
 use crate::diagnostics::{StageTimings, StepDiagnostics};
 use crate::grid::{Boundaries, Grid};
 use crate::momentum::{self, RhsTerms};
-use crate::params::{FluidParams, Integrator, PressureSolver};
+use crate::params::{FluidParams, Integrator, PressureSolver, ViscousTreatment};
 use crate::poisson::PoissonSolver;
 use crate::state::{FaceField, FluidState, ForceField};
+use crate::viscous::ImplicitViscosity;
 use crate::{FluidError, bc, ops, sgs};
 
 /// Wray (1990) low-storage RK3: γ, ζ, stage times c, and convective weights of Dũ/Dt.
@@ -66,6 +67,8 @@ pub struct FluidSolver {
     nu_t_max: f64,
     /// 1/ρ̄ at the faces (filled when ρ̄ is non-uniform).
     beta: FaceField,
+    /// Crank–Nicolson Helmholtz solvers (only when selected).
+    implicit: Option<ImplicitViscosity>,
     pool: std::sync::Arc<rayon::ThreadPool>,
 }
 
@@ -114,6 +117,8 @@ impl FluidSolver {
             h: FaceField::zeros(&grid),
             h_prev: FaceField::zeros(&grid),
             beta: FaceField::zeros(&grid),
+            implicit: (params.viscous == ViscousTreatment::CrankNicolson)
+                .then(|| ImplicitViscosity::new(&grid, &bounds)),
             accel: FaceField::zeros(&grid),
             nu_t,
             work: vec![0.0; n],
@@ -188,6 +193,19 @@ impl FluidSolver {
         self.pool.install(|| self.stable_dt_inner(state))
     }
 
+    /// The largest explicitly treated viscosity, m²/s: μ/min ρ̄ (explicit) or |μ/ρ̄ − ν| at its
+    /// extreme (Crank–Nicolson), plus the largest ν_t of the last step.
+    fn explicit_viscosity(&self, rho_min: f64) -> f64 {
+        let p = &self.params;
+        let molecular = p.dynamic_viscosity_pa_s() / rho_min.min(p.density_kg_m3);
+        let explicit = if self.implicit.is_some() {
+            (molecular - p.kinematic_viscosity_m2_s).abs()
+        } else {
+            molecular
+        };
+        explicit + self.nu_t_max
+    }
+
     /// Number of worker threads of the solver's pool.
     pub fn threads(&self) -> usize {
         self.pool.current_num_threads()
@@ -197,8 +215,7 @@ impl FluidSolver {
         let chunk = self.grid.strides()[2];
         let speed: f64 = state.velocity_m_s.c.iter().map(|c| max_abs(c, chunk)).sum();
         let rho_min = min_positive(&state.density_kg_m3, chunk);
-        let nu = self.params.dynamic_viscosity_pa_s() / rho_min.min(self.params.density_kg_m3)
-            + self.nu_t_max;
+        let nu = self.explicit_viscosity(rho_min);
         let dx = self.grid.dx_m;
         let dt_c = if speed > 0.0 { self.params.cfl * dx / speed } else { f64::INFINITY };
         let dt_v = if nu > 0.0 { self.params.viscous_number * dx * dx / nu } else { f64::INFINITY };
@@ -250,7 +267,26 @@ impl FluidSolver {
                     &mut self.h,
                 );
             }
-            self.predictor(state, dt_s * gamma, dt_s * zeta);
+            match self.implicit.as_mut() {
+                None => self.predictor(state, dt_s * gamma, dt_s * zeta),
+                Some(imp) => {
+                    let c = 0.5 * (gamma + zeta) * dt_s * self.params.kinematic_viscosity_m2_s;
+                    if c > 0.0 {
+                        imp.predictor(
+                            &self.grid,
+                            &self.bounds,
+                            &mut state.velocity_m_s,
+                            &self.h,
+                            &self.h_prev,
+                            dt_s * gamma,
+                            dt_s * zeta,
+                            c,
+                        );
+                    } else {
+                        self.predictor(state, dt_s * gamma, dt_s * zeta);
+                    }
+                }
+            }
             tm.momentum_s += t.elapsed().as_secs_f64();
             let t = Instant::now();
             self.project_stage(state, (gamma + zeta) * dt_s, density, &mut diag, &mut tm)?;
@@ -442,6 +478,7 @@ impl FluidSolver {
             mu: p.dynamic_viscosity_pa_s(),
             gravity: p.gravity_m_s2,
             oscillatory_n_m3: osc,
+            nu_implicit: if self.implicit.is_some() { p.kinematic_viscosity_m2_s } else { 0.0 },
         };
         momentum::rhs(
             &self.grid,
@@ -695,7 +732,7 @@ impl FluidSolver {
         };
         let speed: f64 = vel.c.iter().map(|c| max_abs(c, s[2])).sum();
         diag.cfl = dt * speed * inv_dx;
-        let nu = self.params.dynamic_viscosity_pa_s() / min_positive(rho, s[2]) + self.nu_t_max;
+        let nu = self.explicit_viscosity(min_positive(rho, s[2]));
         diag.viscous_number = dt * nu * inv_dx * inv_dx;
         diag.max_eddy_viscosity_m2_s = self.nu_t_max;
         diag.t_s = state.t_s;

@@ -1,6 +1,7 @@
 //! Engineering properties of `FluidSolver::step`: no heap allocation inside a step (counted
 //! with a global allocator after a warm-up step), and bitwise-identical results on 1 and 2
-//! threads (variable density, SGS on, sheet-flow boundaries, Dodd–Ferrante and PCG).
+//! threads (variable density, SGS on, sheet-flow boundaries; Dodd–Ferrante, PCG, and
+//! Crank–Nicolson viscosity).
 
 // A counting `GlobalAlloc` cannot be written without `unsafe`; it only delegates to `System`.
 #![allow(unsafe_code)]
@@ -10,6 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use fluid::{
     Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, PressureSolver, Smagorinsky,
+    ViscousTreatment,
 };
 
 struct Counting;
@@ -29,14 +31,25 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+const CONFIGS: [(PressureSolver, ViscousTreatment); 3] = [
+    (PressureSolver::DoddFerrante, ViscousTreatment::Explicit),
+    (PressureSolver::Pcg { tolerance: 1e-9, max_iterations: 200 }, ViscousTreatment::Explicit),
+    (PressureSolver::DoddFerrante, ViscousTreatment::CrankNicolson),
+];
+
 /// Serializes the tests: the allocation counter is process-wide.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn setup(threads: usize, solver: PressureSolver) -> (FluidSolver, FluidState, FaceField) {
+fn setup(
+    threads: usize,
+    solver: PressureSolver,
+    viscous: ViscousTreatment,
+) -> (FluidSolver, FluidState, FaceField) {
     let grid = Grid::new([32, 24, 24], 1e-3, [0.0; 3]).expect("grid");
     let params = FluidParams {
         threads,
         pressure_solver: solver,
+        viscous,
         smagorinsky: Some(Smagorinsky { cs: 0.17, van_driest: true }),
         ..FluidParams::default()
     };
@@ -63,35 +76,31 @@ fn setup(threads: usize, solver: PressureSolver) -> (FluidSolver, FluidState, Fa
 #[test]
 fn step_does_not_allocate() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    for solver in
-        [PressureSolver::DoddFerrante, PressureSolver::Pcg { tolerance: 1e-9, max_iterations: 200 }]
-    {
-        let (mut s, mut state, force) = setup(2, solver);
+    for (solver, viscous) in CONFIGS {
+        let (mut s, mut state, force) = setup(2, solver, viscous);
         s.step(&mut state, &force, 1e-3).expect("warm-up");
         let before = ALLOCS.load(Ordering::Relaxed);
         for _ in 0..5 {
             s.step(&mut state, &force, 1e-3).expect("step");
         }
         let n = ALLOCS.load(Ordering::Relaxed) - before;
-        assert_eq!(n, 0, "{solver:?}: {n} heap allocations in 5 steps");
+        assert_eq!(n, 0, "{solver:?} {viscous:?}: {n} heap allocations in 5 steps");
     }
 }
 
 #[test]
 fn results_identical_on_one_and_two_threads() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    for solver in
-        [PressureSolver::DoddFerrante, PressureSolver::Pcg { tolerance: 1e-9, max_iterations: 200 }]
-    {
+    for (solver, viscous) in CONFIGS {
         let mut out = Vec::new();
         for threads in [1, 2] {
-            let (mut s, mut state, force) = setup(threads, solver);
+            let (mut s, mut state, force) = setup(threads, solver, viscous);
             assert_eq!(s.threads(), threads);
             for _ in 0..4 {
                 s.step(&mut state, &force, 1e-3).expect("step");
             }
             out.push(state);
         }
-        assert!(out[0] == out[1], "{solver:?}: states differ between 1 and 2 threads");
+        assert!(out[0] == out[1], "{solver:?} {viscous:?}: states differ between 1 and 2 threads");
     }
 }

@@ -173,6 +173,10 @@ fn json_schemas_describe_the_wire() {
     for c in Channel::ALL {
         assert_eq!(Channel::from_topic(c.topic()), Some(c));
     }
+    let all = schema::all_json_schemas();
+    assert_eq!(all["schema_version"], SCHEMA_VERSION);
+    assert_eq!(all["schemas"].as_object().map(|m| m.len()), Some(Channel::ALL.len()));
+    assert_eq!(all["schemas"]["cosim.StepControl"]["additionalProperties"], false);
 }
 
 #[test]

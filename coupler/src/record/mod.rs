@@ -18,7 +18,7 @@ pub mod writer;
 pub use policy::{FlightRing, RecordPolicy};
 pub use reader::{
     DecodedMessage, LogAttachment, LogChannel, LogEvent, LogSchema, ReadOutcome, Truncation,
-    read_log, read_messages,
+    for_each_message, read_log, read_messages,
 };
 pub use recorder::{Record, Recorder, RecorderOptions, RecorderReport, RecorderSender};
 pub use stream::{StreamMessage, StreamReader, StreamWriter};

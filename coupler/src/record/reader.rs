@@ -387,11 +387,14 @@ pub struct DecodedMessage {
     pub message: Message,
 }
 
-/// Reads and decodes every message of our channels (others are skipped), in file order.
-/// A message that does not decode is an error naming the message, the field and the sequence.
-pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), CouplerError> {
-    let mut out = Vec::new();
-    let outcome = read_log(path, |event| {
+/// Decodes every message of our channels (others are skipped) in file order and hands each to
+/// `f`, without holding the log in memory (for replay of long runs). A message that does not
+/// decode is an error naming the message, the field and the sequence number.
+pub fn for_each_message(
+    path: &Path,
+    mut f: impl FnMut(DecodedMessage) -> Result<(), CouplerError>,
+) -> Result<ReadOutcome, CouplerError> {
+    read_log(path, |event| {
         if let LogEvent::Message { channel, sequence, log_time_ns, data } = event
             && let Some(c) = Channel::from_topic(&channel.topic)
         {
@@ -403,8 +406,18 @@ pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), 
                 },
                 other => other,
             })?;
-            out.push(DecodedMessage { channel: c, log_time_ns, message });
+            f(DecodedMessage { channel: c, log_time_ns, message })?;
         }
+        Ok(())
+    })
+}
+
+/// Reads and decodes every message of our channels (others are skipped), in file order.
+/// A message that does not decode is an error naming the message, the field and the sequence.
+pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), CouplerError> {
+    let mut out = Vec::new();
+    let outcome = for_each_message(path, |m| {
+        out.push(m);
         Ok(())
     })?;
     Ok((out, outcome))

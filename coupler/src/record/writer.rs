@@ -145,6 +145,8 @@ pub struct LogWriter {
     last_flush_at: Instant,
     scratch: Vec<u8>,
     stats: WriterStats,
+    /// Messages per channel (index as in `Channel::ALL`); no allocation per message.
+    per_channel: [u64; Channel::ALL.len()],
 }
 
 /// An MCAP error with its causes (the I/O error behind "I/O error from writing …").
@@ -208,6 +210,7 @@ impl LogWriter {
             last_flush_at: Instant::now(),
             scratch: Vec::with_capacity(1 << 16),
             stats: WriterStats::default(),
+            per_channel: [0; Channel::ALL.len()],
         };
         w.write_header(header)?;
         Ok(w)
@@ -306,7 +309,7 @@ impl LogWriter {
         self.sequence = self.sequence.wrapping_add(1);
         self.stats.messages += 1;
         self.stats.message_bytes += json.len() as u64;
-        *self.stats.per_topic.entry(channel.topic().to_string()).or_insert(0) += 1;
+        self.per_channel[channel_index(channel)] += 1;
         self.stats.write_s += t0.elapsed().as_secs_f64();
         self.maybe_flush(step)
     }
@@ -339,6 +342,12 @@ impl LogWriter {
     pub fn stats(&self) -> WriterStats {
         let mut s = self.stats.clone();
         s.file_bytes = self.position.load(Ordering::Relaxed);
+        s.per_topic = Channel::ALL
+            .iter()
+            .zip(self.per_channel)
+            .filter(|&(_, n)| n > 0)
+            .map(|(c, n)| (c.topic().to_string(), n))
+            .collect();
         s
     }
 

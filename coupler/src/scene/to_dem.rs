@@ -24,7 +24,7 @@ pub fn contact_law(s: &Scene) -> Result<dem::ContactLaw, CouplerError> {
             },
             damping: dem::Damping::Restitution { e: l.restitution },
             friction: l.friction,
-            rolling_friction: 0.0,
+            ..dem::ContactLaw::default()
         },
     };
     law.rolling_friction = l.rolling_friction;

@@ -180,6 +180,16 @@ impl fmt::Display for Channel {
     }
 }
 
+/// The JSON Schema of every channel, by schema name (for `PROTOCOL.md` and `cosim schema`),
+/// with the schema version: `{"schema_version": "0.1.0", "schemas": {"cosim.StepControl": …}}`.
+pub fn all_json_schemas() -> serde_json::Value {
+    let schemas: serde_json::Map<String, serde_json::Value> = Channel::ALL
+        .iter()
+        .map(|c| (c.schema_name().to_string(), c.json_schema().to_value()))
+        .collect();
+    serde_json::json!({ "schema_version": SCHEMA_VERSION, "schemas": schemas })
+}
+
 /// A field's doc comment replaces the description of its array type; put the wire format
 /// back into every array field's description ("… — base64 of little-endian f64 values").
 fn describe_arrays(v: &mut serde_json::Value) {

@@ -12,6 +12,10 @@
 //! boundary `f`, atoms deleted), which we reproduce, and makes the runs chaotic, so only
 //! statistics can agree (2 % is the tolerance of the issue; the particle count left is
 //! compared with the same tolerance).
+//! The DEM runs with LIGGGHTS' discrete model (`second_order_damping: false`,
+//! `coulomb_spring_only: true`), because the seam's explosion (13 m/s, 76 % overlap) is where
+//! the two differ most: with our defaults 129 of 931 spheres leave the box at Test size instead
+//! of LIGGGHTS' 178; with LIGGGHTS' model the same 178 leave.
 //! Test size uses a 32.4 mm box (7 × 7 columns, same 1.2 mm seam, 931 spheres); Full the
 //! original 0.1 m box (7600 spheres).
 
@@ -53,7 +57,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         p.push_ball(k as u64, 0, liggghts::to_project_axes(x), 0.0025, 1318.0)?;
     }
     let n_ours = p.len();
-    let mut dem = Dem::new(world.clone(), ContactLaw::default(), DemParams { skin_m: Some(0.0005), ..Default::default() })?;
+    let law = ContactLaw::default();
+    let mut dem = Dem::new(world.clone(), law, DemParams { skin_m: Some(0.0005), second_order_damping: false, coulomb_spring_only: true, ..Default::default() })?;
     let total = settle_steps + timed_steps;
     // LIGGGHTS deletes atoms that leave its box (z > 0.12 m, boundary `f`) when it rebuilds its
     // neighbour lists; the seam throws some out. Do the same every 100 steps.

@@ -16,7 +16,9 @@
 use std::f64::consts::PI;
 use std::time::Instant;
 
-use fluid::{Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Oscillatory};
+use fluid::{
+    Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Oscillatory, ViscousTreatment,
+};
 
 use super::{Check, Size};
 use crate::CouplerError;
@@ -51,12 +53,18 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     };
     let mut checks = Vec::new();
     for &per_delta in resolutions {
-        checks.extend(run_one(per_delta, periods)?);
+        checks.extend(run_one(per_delta, periods, None)?);
     }
+    // Crank–Nicolson viscosity at 200 steps per period: ν Δt/Δ² = 1.0, 7× the explicit limit.
+    checks.extend(run_one(8, periods, Some(200))?);
     Ok(checks)
 }
 
-fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError> {
+fn run_one(
+    per_delta: usize,
+    periods: usize,
+    cn_steps: Option<usize>,
+) -> Result<Vec<Check>, CouplerError> {
     let t0 = Instant::now();
     let nu = 1.0e-6;
     let (u0, period) = (0.05, 5.0);
@@ -69,6 +77,11 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
         kinematic_viscosity_m2_s: nu,
         gravity_m_s2: [0.0; 3],
         oscillatory: Some(Oscillatory { amplitude_m_s: u0, period_s: period }),
+        viscous: if cn_steps.is_some() {
+            ViscousTreatment::CrankNicolson
+        } else {
+            ViscousTreatment::Explicit
+        },
         ..FluidParams::default()
     };
     let rho = params.density_kg_m3;
@@ -86,7 +99,7 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
     let mut peak = FluidState::at_rest(&grid, rho);
     peak.velocity_m_s
         .set_from(&grid, |a, x| if a == fluid::Axis::X { exact(x[1], period / 4.0) } else { 0.0 });
-    let steps = (period / solver.stable_dt(&peak)).ceil() as usize;
+    let steps = cn_steps.unwrap_or((period / solver.stable_dt(&peak)).ceil() as usize);
     let dt = period / steps as f64;
     // First harmonic of u(y) and of the wall shear over the last period (trapezoid in time).
     let mut a = vec![0.0; ny];
@@ -136,7 +149,9 @@ fn run_one(per_delta: usize, periods: usize) -> Result<Vec<Check>, CouplerError>
     }
     let lead_deg = (sb * norm).atan2(sa * norm).to_degrees();
     let wall = t0.elapsed().as_secs_f64();
-    let tag = format!("delta/dx = {per_delta}, {steps} steps/period");
+    let scheme = if cn_steps.is_some() { "Crank-Nicolson" } else { "explicit" };
+    let vn = dt * nu / (dx * dx);
+    let tag = format!("delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})");
     Ok(vec![
         check(format!("max amplitude error of u(y) / U, {tag}"), amp_err, 0.0, 0.01, "1", wall),
         check(
