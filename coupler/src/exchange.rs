@@ -222,6 +222,10 @@ struct Touched {
     idx: [usize; 3],
     m_old: f64,
     u_new: f64,
+    /// Handover momentum density × Δt of this face, kg/(m²·s) (F^{n+1}Δt).
+    f_dt: f64,
+    /// Whether the face's handover has been attributed to a particle.
+    done: bool,
 }
 
 /// Exchange state and scratch (dense scratch sized once; nothing allocates per step once the
@@ -237,6 +241,10 @@ pub struct Exchange {
     mark: Vec<u32>,
     phi: Vec<f64>,
     acc: Vec<f64>,
+    prev_faces: [SparseFractions; 3],
+    owner: Vec<u32>,
+    owned: Vec<usize>,
+    per_particle: Vec<[f64; 3]>,
 }
 
 impl Exchange {
@@ -253,12 +261,24 @@ impl Exchange {
             mark: vec![0; layout_len],
             phi: vec![0.0; layout_len],
             acc: vec![0.0; layout_len],
+            prev_faces: Default::default(),
+            owner: vec![0; layout_len],
+            owned: Vec::new(),
+            per_particle: Vec::new(),
         }
     }
 
     /// The handover mode.
     pub fn mode(&self) -> Handover {
         self.mode
+    }
+
+    /// Handover momentum Σ F^{n+1} Δ³ Δt of the last update attributed to each particle,
+    /// kg·m/s (a face's handover goes to the particles covering it now, split by their
+    /// fractions; a face a particle has just left goes to the particles that covered it; a face
+    /// only next to a changed cell goes to that cell's particle). Sums to the total handover.
+    pub fn handover_per_particle(&self) -> &[[f64; 3]] {
+        &self.per_particle
     }
 
     /// Sets ρ̄ by eq. 4 from `occ` (centre fractions), restoring the cells of the previous
@@ -345,7 +365,7 @@ impl Exchange {
                 if mark[id] == 0 {
                     mark[id] = 1;
                     let m_old = face_density(g, layout, rho, ax, idx) * vel[ax][id];
-                    list.push(Touched { id, idx, m_old, u_new: vel[ax][id] });
+                    list.push(Touched { id, idx, m_old, u_new: vel[ax][id], f_dt: 0.0, done: false });
                 }
             };
             for cells in [&self.prev_centre.cell, &occ.get(Location::Centre).cell] {
@@ -369,6 +389,22 @@ impl Exchange {
             }
             self.touched[ax] = list;
         }
+        // Owner of each occupied centre cell (now, else before), for attributing handovers.
+        for (cells, parts) in [
+            (&occ.get(Location::Centre).cell, &occ.get(Location::Centre).particle),
+            (&self.prev_centre.cell, &self.prev_centre.particle),
+        ] {
+            for (c, p) in cells.iter().zip(parts.iter()) {
+                let id = layout.index(Location::Centre, g.unlinear(Location::Centre, *c as usize));
+                if self.owner[id] == 0 {
+                    self.owner[id] = p + 1;
+                    self.owned.push(id);
+                }
+            }
+        }
+        let np = particles.density_kg_m3.len();
+        self.per_particle.clear();
+        self.per_particle.resize(np, [0.0; 3]);
         // 2. ρ̄ⁿ⁺¹ by eq. 4.
         self.set_density(layout, occ, particles, rho);
         // 3. Blend by eq. 7 at each face family, then F^{n+1} by eq. 8.
@@ -399,24 +435,26 @@ impl Exchange {
                 }
                 let id = layout.index(loc, idx);
                 let phi = self.phi[id];
-                if phi != 0.0 {
+                let slot = self.mark[id] as usize - 1;
+                if !self.touched[ax][slot].done {
                     let scale = if phi > 1.0 { 1.0 / phi } else { 1.0 };
-                    let slot = self.mark[id] as usize - 1;
                     let u = vel[ax][id];
                     self.touched[ax][slot].u_new = u * (1.0 - phi.min(1.0)) + self.acc[id] * scale;
-                    self.phi[id] = 0.0;
-                    self.acc[id] = 0.0;
+                    self.touched[ax][slot].done = true;
                 }
             }
             let mut h = 0.0;
             let mut st = 0.0;
             let mut defect = 0.0;
-            for t in &self.touched[ax] {
-                self.mark[t.id] = 0;
+            for t in self.touched[ax].iter_mut() {
+                t.done = false;
+                self.phi[t.id] = 0.0;
+                self.acc[t.id] = 0.0;
                 let rho_new = face_density(g, layout, rho, ax, t.idx);
                 let m_new = rho_new * t.u_new;
-                let f = (m_new - t.m_old) / dt_s;
-                h += f * dt_s;
+                t.f_dt = m_new - t.m_old;
+                let f = t.f_dt / dt_s;
+                h += t.f_dt;
                 defect += rho_new * vel[ax][t.id] - t.m_old;
                 match self.mode {
                     Handover::Overwrite => {
@@ -430,11 +468,77 @@ impl Exchange {
                     }
                 }
             }
+            // Attribute each face's handover: to the particles covering it now (by fraction),
+            // else to those that covered it before, else to the owner of a neighbouring cell.
+            for src in [&occ.at[loc.index()], &self.prev_faces[ax]] {
+                for e in 0..src.len() {
+                    let idx = g.unlinear(loc, src.cell[e] as usize);
+                    if is_wall_face(g, ax, idx) {
+                        continue;
+                    }
+                    let id = layout.index(loc, idx);
+                    if self.mark[id] == 0 {
+                        continue;
+                    }
+                    let slot = self.mark[id] as usize - 1;
+                    if !self.touched[ax][slot].done {
+                        self.phi[id] += src.fraction[e];
+                    }
+                }
+                for e in 0..src.len() {
+                    let idx = g.unlinear(loc, src.cell[e] as usize);
+                    if is_wall_face(g, ax, idx) {
+                        continue;
+                    }
+                    let id = layout.index(loc, idx);
+                    if self.mark[id] == 0 {
+                        continue;
+                    }
+                    let slot = self.mark[id] as usize - 1;
+                    if !self.touched[ax][slot].done && self.phi[id] > 0.0 {
+                        let p = src.particle[e] as usize;
+                        self.per_particle[p][ax] += self.touched[ax][slot].f_dt * vol * src.fraction[e] / self.phi[id];
+                    }
+                }
+                for e in 0..src.len() {
+                    let idx = g.unlinear(loc, src.cell[e] as usize);
+                    if is_wall_face(g, ax, idx) {
+                        continue;
+                    }
+                    let id = layout.index(loc, idx);
+                    if self.mark[id] == 0 {
+                        continue;
+                    }
+                    let slot = self.mark[id] as usize - 1;
+                    if self.phi[id] > 0.0 {
+                        self.touched[ax][slot].done = true;
+                        self.phi[id] = 0.0;
+                    }
+                }
+            }
+            for t in self.touched[ax].iter_mut() {
+                self.mark[t.id] = 0;
+                self.phi[t.id] = 0.0;
+                self.acc[t.id] = 0.0;
+                if !t.done {
+                    let (lo, hi) = face_cells(g, ax, t.idx);
+                    let o = [lo, hi].iter().map(|c| self.owner[layout.index(Location::Centre, *c)]).find(|o| *o != 0);
+                    if let Some(o) = o {
+                        self.per_particle[o as usize - 1][ax] += t.f_dt * vol;
+                    }
+                }
+                t.done = false;
+            }
             rep.momentum_kg_m_s[ax] = h * vol;
             rep.state_change_kg_m_s[ax] = st * vol;
             rep.source_defect[ax] = defect * vol;
             rep.faces_touched += self.touched[ax].len();
+            self.prev_faces[ax].clone_from(s);
         }
+        for &id in &self.owned {
+            self.owner[id] = 0;
+        }
+        self.owned.clear();
         rep
     }
 }
@@ -583,6 +687,11 @@ mod tests {
             assert!((d - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale, "axis {ax}: {d} vs {}", rep.momentum_kg_m_s[ax]);
             assert!((rep.state_change_kg_m_s[ax] - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale);
             assert!(rep.source_defect[ax].abs() > 1e-9 * scale, "the particle moved: defect expected");
+        }
+        // Attribution: the per-particle handovers sum to the total.
+        for ax in 0..3 {
+            let sum: f64 = ex.handover_per_particle().iter().map(|h| h[ax]).sum();
+            assert!((sum - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale, "axis {ax}: {sum} vs {}", rep.momentum_kg_m_s[ax]);
         }
         // Fully covered faces now move rigidly.
         let s = o1.get(Location::Face(1));

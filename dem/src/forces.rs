@@ -162,6 +162,45 @@ pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut 
     PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr }
 }
 
+/// Ball–ball fast path straight from the arrays (no `Body` copies); `d` = x_b − x_a.
+#[inline(always)]
+pub(crate) fn ball_pair(law: &ContactLaw, d: Vec3, va: &Vec3, vb: &Vec3, wa: &Vec3, wb: &Vec3, ra: f64, rb: f64, ma: f64, mb: f64, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
+    let rs = ra + rb;
+    let r2 = d.norm_squared();
+    if r2 >= rs * rs {
+        if num.dt_band > 0.0 && law.is_linear() {
+            // Square-root-free rejection of pairs outside the release band gap < |Δv|Δt/2.
+            let a = r2 - rs * rs;
+            let dv = vb - va;
+            let x2 = dv.norm_squared() * num.dt_band * num.dt_band;
+            let rest = a - 0.25 * x2;
+            if rest <= 0.0 || rest * rest <= rs * rs * x2 {
+                let dist = r2.sqrt();
+                let n = d / dist;
+                let vn = dv.dot(&n);
+                if let Some(f) = release_band(law, n, dist - rs, vn, ma * mb / (ma + mb), ra * rb / rs, num.dt_band) {
+                    *xi = Vec3::zeros();
+                    return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
+                }
+            }
+        }
+        *xi = Vec3::zeros();
+        return PairForce::default();
+    }
+    let dist = r2.sqrt();
+    let n = d / dist;
+    let delta = rs - dist;
+    let la = ra - 0.5 * delta;
+    let lb = rb - 0.5 * delta;
+    let vrel = (vb - va) - (wb * lb + wa * la).cross(&n);
+    let m_eff = ma * mb / (ma + mb);
+    let r_eff = ra * rb / rs;
+    let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, num);
+    let nf = n.cross(&f);
+    let tr = rolling_torque(law, wa, wb, r_eff, fn_abs);
+    PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr }
+}
+
 /// Contact of two bodies of which at least one is convex (parry3d query); `d` = x_b − x_a.
 pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
     let rs = a.r + b.r;

@@ -48,6 +48,8 @@ pub struct ContactState {
     pub(crate) pairs_old: Vec<[u32; 2]>,
     pub(crate) first_off_old: Vec<u32>,
     pub(crate) xi_old: Vec<Vec3>,
+    /// Whether every particle was a ball at the last rebuild (fast path).
+    pub(crate) all_balls: bool,
     /// Number of neighbour-list rebuilds so far.
     pub rebuilds: u64,
 }
@@ -317,6 +319,7 @@ impl CellList {
             cs.w_pred.clear();
             cs.w_pred.extend_from_slice(&p.omega_rad_s);
         }
+        cs.all_balls = p.shape.iter().all(|s| s.is_ball());
         cs.n = n;
         cs.n_walls = nw;
         cs.skin_m = skin_m;

@@ -233,7 +233,7 @@ impl Dem {
         let world = &self.world;
         let law = &self.law;
         let band = forces::Numerics { dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 }, spring_only: self.params.coulomb_spring_only };
-        let balls = p.all_balls();
+        let balls = p.contacts.all_balls;
         let cs = &mut p.contacts;
         let (pos, vel, om, ori, rad, mass, shape, shapes) = (&p.position_m, &cs.v_pred, &cs.w_pred, &p.orientation, &p.radius_m, &p.mass_kg, &p.shape, &p.shapes);
         cs.pairs
@@ -241,6 +241,15 @@ impl Dem {
             .zip(cs.xi.par_chunks_mut(CHUNK))
             .zip(cs.pair_out.par_chunks_mut(CHUNK))
             .for_each(|((prs, xis), outs)| {
+                if balls {
+                    for k in 0..prs.len() {
+                        let [a, b] = prs[k];
+                        let (a, b) = (a as usize, b as usize);
+                        let d = world.min_image(pos[b] - pos[a], &ext);
+                        outs[k] = forces::ball_pair(law, d, &vel[a], &vel[b], &om[a], &om[b], rad[a], rad[b], mass[a], mass[b], &mut xis[k], dt_hist, band);
+                    }
+                    return;
+                }
                 for k in 0..prs.len() {
                     let [a, b] = prs[k];
                     let (a, b) = (a as usize, b as usize);
@@ -255,7 +264,7 @@ impl Dem {
                         shape: if shape[i].is_ball() { None } else { shapes.get(shape[i]).map(|s| &*s.geometry) },
                     };
                     let (ba, bb) = (body(a), body(b));
-                    outs[k] = if balls || (ba.shape.is_none() && bb.shape.is_none()) {
+                    outs[k] = if ba.shape.is_none() && bb.shape.is_none() {
                         forces::ball_ball(law, d, &ba, &bb, &mut xis[k], dt_hist, band)
                     } else {
                         forces::convex_pair(law, d, &ba, &bb, &mut xis[k], dt_hist, band)

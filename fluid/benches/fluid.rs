@@ -142,11 +142,16 @@ fn main() {
         bw[1]
     );
     println!("bandwidth floor counted: {FLOOR_BYTES_PER_CELL} bytes/cell/projection");
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("load average at start: {}", load.trim());
+    println!(
+        "(wall = elapsed per cell per projection; CPU = user+system time of all threads per cell per projection, not inflated by other load)"
+    );
     println!();
     println!(
-        "| boundaries | cells | density | threads | ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | cost/floor |"
+        "| boundaries | cells | density | threads | wall ns/cell/projection | CPU ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | wall/floor |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for n in &sizes {
         let cells = n[0] * n[1] * n[2];
         let steps = (2.0e7 / cells as f64).clamp(2.0, 20.0) as usize;

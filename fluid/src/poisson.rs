@@ -63,13 +63,26 @@ impl AxisKind {
 }
 
 enum LineKind {
-    Periodic { fwd: Arc<dyn Fft<f64>>, inv: Arc<dyn Fft<f64>> },
-    Dct2 { t: Arc<dyn TransformType2And3<f64>> },
-    Dst2 { t: Arc<dyn TransformType2And3<f64>> },
-    Dct4 { t: Arc<dyn rustdct::TransformType4<f64>> },
-    Dst4 { t: Arc<dyn rustdct::TransformType4<f64>> },
+    Periodic {
+        fwd: Arc<dyn Fft<f64>>,
+        inv: Arc<dyn Fft<f64>>,
+    },
+    Dct2 {
+        t: Arc<dyn TransformType2And3<f64>>,
+    },
+    Dst2 {
+        t: Arc<dyn TransformType2And3<f64>>,
+    },
+    Dct4 {
+        t: Arc<dyn rustdct::TransformType4<f64>>,
+    },
+    Dst4 {
+        t: Arc<dyn rustdct::TransformType4<f64>>,
+    },
     /// On entries 1..n (length n − 1); entry 0 stays 0.
-    Dst1 { t: Arc<dyn rustdct::Dst1<f64>> },
+    Dst1 {
+        t: Arc<dyn rustdct::Dst1<f64>>,
+    },
 }
 
 /// A real-to-real transform of length n that diagonalizes the 1-D second difference.
@@ -83,7 +96,12 @@ struct LineTransform {
 }
 
 impl LineTransform {
-    fn new(n: usize, kind: AxisKind, ffts: &mut FftPlanner<f64>, dcts: &mut DctPlanner<f64>) -> Self {
+    fn new(
+        n: usize,
+        kind: AxisKind,
+        ffts: &mut FftPlanner<f64>,
+        dcts: &mut DctPlanner<f64>,
+    ) -> Self {
         use std::f64::consts::PI;
         let nf = n as f64;
         let sin2 = |x: f64| -4.0 * x.sin().powi(2);
@@ -116,7 +134,9 @@ impl LineTransform {
             AxisKind::FaceDirichlet => (
                 LineKind::Dst1 { t: dcts.plan_dst1(n - 1) },
                 // Index 0 is the wall entry: give it a non-zero dummy eigenvalue (its value is 0).
-                std::iter::once(-1.0).chain((1..n).map(|m| sin2(PI * m as f64 / (2.0 * nf)))).collect(),
+                std::iter::once(-1.0)
+                    .chain((1..n).map(|m| sin2(PI * m as f64 / (2.0 * nf))))
+                    .collect(),
                 nf / 2.0,
             ),
         };
@@ -381,7 +401,9 @@ impl PoissonSolver {
                         plane[j * nx..][..nx].copy_from_slice(src);
                     }
                     match ty {
-                        None => thomas_plane(plane, &mut s.cprime, nx, ny, sx, sz[k] - shift, scale, ky),
+                        None => {
+                            thomas_plane(plane, &mut s.cprime, nx, ny, sx, sz[k] - shift, scale, ky)
+                        }
                         Some(t) => {
                             t.lines(plane, nx, |c| c, nx, true, s);
                             for j in 0..ny {
@@ -550,8 +572,10 @@ mod tests {
     #[test]
     fn helmholtz_solver_inverts_each_velocity_component() {
         use BoundaryKind::*;
-        let mixed = Boundaries { low: [NoSlip, NoSlip, FreeSlip], high: [FreeSlip, FreeSlip, NoSlip] };
-        for b in [Boundaries::periodic(), Boundaries::sheet_flow(), Boundaries::closed_box(), mixed] {
+        let mixed =
+            Boundaries { low: [NoSlip, NoSlip, FreeSlip], high: [FreeSlip, FreeSlip, NoSlip] };
+        for b in [Boundaries::periodic(), Boundaries::sheet_flow(), Boundaries::closed_box(), mixed]
+        {
             for comp in 0..3 {
                 check_velocity([8, 6, 7], b, comp);
                 check_velocity([5, 9, 6], b, comp);

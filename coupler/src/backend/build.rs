@@ -53,6 +53,8 @@ pub struct Setup {
     pub handover: Handover,
     /// Occupancy parameters.
     pub occupancy: OccupancyParams,
+    /// Whether particles feel the reaction of the eq. 8 handover (default scheme: true).
+    pub reaction: bool,
 }
 
 /// Builds the fluid and DEM adapters. The DEM world has gravity off (the coupled rule).
@@ -77,7 +79,7 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
             }
         }
     }
-    let fluid = FluidAdapter::new(solver, state, s.handover)?;
+    let fluid = FluidAdapter::new(solver, state, s.handover)?.with_reaction(s.reaction);
 
     let ext = Vec3::new(s.cells[0] as f64, s.cells[1] as f64, s.cells[2] as f64) * s.spacing_m;
     let periodic = std::array::from_fn(|a| s.boundaries.low[a] == BoundaryKind::Periodic);
@@ -179,6 +181,7 @@ pub fn from_scene(
         dem: DemParams { courant: s.coupling.substep_safety_factor, ..DemParams::default() },
         handover,
         occupancy: OccupancyParams::default(),
+        reaction: true,
     };
     let (f, d) = build(&setup)?;
     let substeps = match (s.coupling.substep_policy, s.coupling.substep_count) {

@@ -51,6 +51,10 @@ pub struct FluidAdapter {
     force_buf: Vec<f64>,
     torque_buf: Vec<f64>,
     last_dt_s: f64,
+    reaction: bool,
+    reaction_n: Vec<f64>,
+    mass_kg: Vec<f64>,
+    v_prev: Vec<f64>,
 }
 
 impl FluidAdapter {
@@ -87,7 +91,18 @@ impl FluidAdapter {
             force_buf: Vec::new(),
             torque_buf: Vec::new(),
             last_dt_s: 0.0,
+            reaction: true,
+            reaction_n: Vec::new(),
+            mass_kg: Vec::new(),
+            v_prev: Vec::new(),
         })
+    }
+
+    /// Whether the particles feel the reaction of the eq. 8 handover (default true; see
+    /// `exchange.rs`, "Momentum reaction"). `false` is the literal scheme of the paper.
+    pub fn with_reaction(mut self, on: bool) -> Self {
+        self.reaction = on;
+        self
     }
 
     /// The fluid state (read-only; for diagnostics and verification).
@@ -236,6 +251,9 @@ impl FluidBackend for FluidAdapter {
         self.density_kg_m3.clone_from(&props.density_kg_m3.0);
         self.force_buf = vec![0.0; 3 * n];
         self.torque_buf = vec![0.0; 3 * n];
+        self.reaction_n = vec![0.0; 3 * n];
+        check_len("dem", 0, "properties.mass_kg", props.mass_kg.len(), n)?;
+        self.mass_kg.clone_from(&props.mass_kg.0);
         self.take_state(kin, occ)?;
         // ρ̄⁰ by eq. 4 and ũ⁰ blended by eq. 7 (always by overwrite at the start).
         let view = ParticleView {
@@ -283,6 +301,11 @@ impl FluidBackend for FluidAdapter {
             &mut self.force_buf,
             &mut self.torque_buf,
         );
+        if self.reaction {
+            for (f, r) in self.force_buf.iter_mut().zip(&self.reaction_n) {
+                *f += r;
+            }
+        }
         let loads = HydroLoads {
             step: ctl.step,
             ids: self.kin.ids.clone(),
@@ -314,6 +337,7 @@ impl FluidBackend for FluidAdapter {
         if self.last_dt_s <= 0.0 {
             return Err(CouplerError::Protocol { side: "fluid".into(), step: kin.step, detail: "exchange before the first advance".into() });
         }
+        self.v_prev.clone_from(&self.kin.velocities_m_s.0);
         self.take_state(kin, occ)?;
         let view = ParticleView {
             position_m: self.kin.positions_m.as_slice(),
@@ -332,6 +356,20 @@ impl FluidBackend for FluidAdapter {
             [f0, f1, f2],
             self.last_dt_s,
         );
+        // Momentum reaction: the particles pay, in the next step's load, for the momentum the
+        // exchange gave their cells beyond their contact impulse J_c = m Δu − F_load Δt
+        // (exact for the DEM's velocity-Verlet step with the load held fixed).
+        if self.reaction {
+            let dt = self.last_dt_s;
+            let h = self.exchange.handover_per_particle();
+            for p in 0..self.mass_kg.len() {
+                for a in 0..3 {
+                    let k = 3 * p + a;
+                    let jc = self.mass_kg[p] * (self.kin.velocities_m_s[k] - self.v_prev[k]) - self.force_buf[k] * dt;
+                    self.reaction_n[k] = -(h[p][a] - jc) / dt;
+                }
+            }
+        }
         Ok(self.report(kin.step, r, t0))
     }
 }

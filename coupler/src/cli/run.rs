@@ -124,9 +124,11 @@ fn bed_stage(
     let params = to_dem::settle_params(s, bed);
     let mut p = dem::bed::insert_random(&spec, &world)?;
     progress.note(&format!(
-        "[bed] inserted {} particles at random (seed {}); settling under gravity",
+        "[bed] inserted {} particles at random (seed {}); settling under gravity until \
+         settled (the bar's end, {} s, is the limit settle.max_time_s)",
         p.len(),
-        bed.seed
+        bed.seed,
+        bed.settle.max_time_s
     ));
     progress.begin("bed settling", bed.settle.max_time_s);
     let report = dem::bed::settle(&mut p, &world, &law, &params, &mut |sp| {

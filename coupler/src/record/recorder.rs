@@ -29,13 +29,14 @@ pub struct RecorderOptions {
     pub policy: RecordPolicy,
     /// Chunking and flushing of the file.
     pub log: LogOptions,
-    /// Messages that may wait in the queue before senders block. Default 256.
+    /// Messages that may wait in the queue before senders block (bounds the memory a slow disk
+    /// can hold up: about 10 steps of 6 messages). Default 64.
     pub queue_capacity: usize,
 }
 
 impl Default for RecorderOptions {
     fn default() -> Self {
-        Self { policy: RecordPolicy::default(), log: LogOptions::default(), queue_capacity: 256 }
+        Self { policy: RecordPolicy::default(), log: LogOptions::default(), queue_capacity: 64 }
     }
 }
 

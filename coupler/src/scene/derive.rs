@@ -169,12 +169,19 @@ mod tests {
         assert!(amplitude_from_shields(0.27, 0.01, 0.9, 9.81, 1.0).is_none());
     }
 
-    /// Stokes regime: the settling speed tends to Δρ g d²/(18μ) when Re ≪ 1.
+    /// Stokes regime: the settling speed tends to Δρ g d²/(18μ) when Re ≪ 1 (Re ≈ 4e-3 here:
+    /// the Schiller–Naumann correction is 0.4 %); at Re ≈ 0.5 the speed balances the drag law.
     #[test]
-    fn terminal_speed_tends_to_stokes() {
+    fn terminal_speed_tends_to_stokes_and_balances_drag() {
+        let s = Sphere { diameter_m: 2e-5, density_kg_m3: 2000.0 };
+        let v = terminal_speed_m_s(s, 1000.0, 1e-3, 9.81);
+        let stokes = 1000.0 * 9.81 * 4e-10 / 18e-3;
+        assert!((v / stokes - 1.0).abs() < 0.01, "v = {v}, Stokes = {stokes}");
         let s = Sphere { diameter_m: 1e-4, density_kg_m3: 2000.0 };
         let v = terminal_speed_m_s(s, 1000.0, 1e-3, 9.81);
-        let stokes = 1000.0 * 9.81 * 1e-8 / 18e-3;
-        assert!((v / stokes - 1.0).abs() < 0.02, "v = {v}, Stokes = {stokes}");
+        let re = 1000.0 * v * 1e-4 / 1e-3;
+        let drag = 3.0 * PI * 1e-3 * 1e-4 * v * (1.0 + 0.15 * re.powf(0.687));
+        let weight = 1000.0 * 9.81 * s.volume_m3();
+        assert!((drag / weight - 1.0).abs() < 1e-9, "drag {drag} vs submerged weight {weight}");
     }
 }

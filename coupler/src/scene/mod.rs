@@ -112,8 +112,8 @@ pub struct Derived {
     pub lengths_m: [f64; 3],
     /// Total number of fluid cells.
     pub cell_count: u64,
-    /// Particle size classes (empty when the scene has no particles, or for a bed file that
-    /// is read at run time).
+    /// Particle size classes (generated classes; per distinct diameter and density of a list;
+    /// per class of a bed file). Empty when the scene has no particles.
     pub classes: Vec<ClassInfo>,
     /// Oscillatory forcing, when on.
     pub oscillation: Option<Oscillation>,

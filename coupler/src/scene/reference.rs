@@ -127,7 +127,10 @@ fn table(root: &Value, s: &Value, path: &str, out: &mut String) {
             Some((o, is_array)) => {
                 nested.push((o, if is_array { format!("[{sub}]") } else { sub.clone() }));
                 let ty = if is_array { "array of tables" } else { "table" };
-                (ty.to_string(), if required.contains(&k.as_str()) { "required" } else { "optional" })
+                (
+                    ty.to_string(),
+                    if required.contains(&k.as_str()) { "required" } else { "optional" },
+                )
             }
             None => (
                 type_name(root, p),

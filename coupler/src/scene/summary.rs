@@ -210,12 +210,14 @@ impl SceneSummary {
                 s.fluid.density_kg_m3, s.fluid.viscosity_pa_s
             );
         }
-        if let Some(f) = l.particle_file() {
-            let _ = writeln!(t, "  particles:    read at run time from {}", f.display());
-        } else if self.classes.is_empty() {
+        if self.classes.is_empty() {
             let _ = writeln!(t, "  particles:    none");
         } else {
-            let src = if s.particles.bed.is_some() { "generated bed" } else { "explicit list" };
+            let src = match l.particle_file() {
+                Some(f) => format!("bed file {}", f.display()),
+                None if s.particles.bed.is_some() => "generated bed".to_string(),
+                None => "explicit list".to_string(),
+            };
             let _ = writeln!(
                 t,
                 "  particles:    {} in {} size classes ({src}):",

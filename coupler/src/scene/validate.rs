@@ -183,7 +183,9 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
     }
     if let Some(file) = &p.file {
         let path = base_dir.join(file);
-        if !path.is_file() {
+        if path.is_file() {
+            check_file(&mut c, s, &path, &mut spheres, &mut classes);
+        } else {
             c.err(
                 "particles.file",
                 format!(
@@ -841,4 +843,47 @@ fn dem_stable_step(
     let r = nalgebra::Vector3::repeat(r_min);
     p.push_ball(0, 0, r, r_min, rho)?;
     Ok(solver.stable_step(&p))
+}
+
+/// A saved bed: it must load, fit the domain (surfaces inside walls, centres inside periodic
+/// axes) and carry no overlap deeper than 5 % of the smallest radius (settled beds keep small
+/// contact overlaps). Its classes join the summary and the resolution checks.
+fn check_file(
+    c: &mut Checker,
+    s: &Scene,
+    path: &Path,
+    spheres: &mut Vec<(Sphere, u64)>,
+    classes: &mut Vec<ClassInfo>,
+) {
+    let loaded = dem::bed::load(path).and_then(|p| {
+        let r_min = p.radius_m.iter().copied().fold(f64::INFINITY, f64::min);
+        match super::to_dem::world(s, !s.physics.fluid) {
+            Ok(world) => dem::bed::load_checked(path, &world, 0.05 * r_min),
+            Err(_) => Ok(p),
+        }
+    });
+    match loaded {
+        Ok(p) => {
+            let mut by_class: BTreeMap<(u16, u64, u64), u64> = BTreeMap::new();
+            for k in 0..p.len() {
+                let r = p.radius_m[k];
+                // mass/volume loses the last bits of the density: round to 12 digits.
+                let rho = p.mass_kg[k] / (4.0 / 3.0 * PI * r.powi(3));
+                let scale = 10f64.powi(11 - rho.abs().log10().floor() as i32);
+                let rho = (rho * scale).round() / scale;
+                *by_class.entry((p.class[k], r.to_bits(), rho.to_bits())).or_default() += 1;
+            }
+            for ((class, r, rho), n) in by_class {
+                let (d, rho) = (2.0 * f64::from_bits(r), f64::from_bits(rho));
+                spheres.push((Sphere { diameter_m: d, density_kg_m3: rho }, n));
+                classes.push(ClassInfo {
+                    name: format!("class {class}"),
+                    diameter_m: d,
+                    density_kg_m3: rho,
+                    count: n,
+                });
+            }
+        }
+        Err(e) => c.err("particles.file", format!("cannot use {}: {e}", path.display())),
+    }
 }

@@ -13,7 +13,8 @@
 use std::time::Instant;
 
 use fluid::{
-    Boundaries, BoundaryKind, FaceField, FluidParams, FluidSolver, FluidState, Grid, ViscousTreatment,
+    Boundaries, BoundaryKind, FaceField, FluidParams, FluidSolver, FluidState, Grid,
+    ViscousTreatment,
 };
 
 use super::{Check, Size};
@@ -110,14 +111,7 @@ fn poiseuille(ny: usize, viscous: ViscousTreatment, nu: f64) -> Result<Vec<Check
     let wall = t0.elapsed().as_secs_f64();
     let tag = format!("{ny} cells across, nu = {nu:e} m2/s, {viscous:?} viscosity, {steps} steps");
     Ok(vec![
-        check(
-            format!("Poiseuille: max |u − u_exact| / u_max, {tag}"),
-            err,
-            0.0,
-            0.005,
-            "1",
-            wall,
-        ),
+        check(format!("Poiseuille: max |u − u_exact| / u_max, {tag}"), err, 0.0, 0.005, "1", wall),
         check(
             format!("Poiseuille: max relative divergence, {tag}"),
             max_div,
@@ -131,7 +125,8 @@ fn poiseuille(ny: usize, viscous: ViscousTreatment, nu: f64) -> Result<Vec<Check
 
 fn free_slip(ny: usize) -> Result<Vec<Check>, CouplerError> {
     let t0 = Instant::now();
-    let (grid, mut solver, mut state, force, f, _) = setup(ny, BoundaryKind::FreeSlip, ViscousTreatment::Explicit, 1e-6)?;
+    let (grid, mut solver, mut state, force, f, _) =
+        setup(ny, BoundaryKind::FreeSlip, ViscousTreatment::Explicit, 1e-6)?;
     let dt = 0.05;
     for _ in 0..200 {
         solver.step(&mut state, &force, dt)?;

@@ -17,7 +17,8 @@ use std::f64::consts::PI;
 use std::time::Instant;
 
 use fluid::{
-    Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Oscillatory, ViscousTreatment,
+    Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Oscillatory,
+    ViscousTreatment,
 };
 
 use super::{Check, Size};
@@ -151,7 +152,9 @@ fn run_one(
     let wall = t0.elapsed().as_secs_f64();
     let scheme = if cn_steps.is_some() { "Crank-Nicolson" } else { "explicit" };
     let vn = dt * nu / (dx * dx);
-    let tag = format!("delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})");
+    let tag = format!(
+        "delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})"
+    );
     Ok(vec![
         check(format!("max amplitude error of u(y) / U, {tag}"), amp_err, 0.0, 0.01, "1", wall),
         check(

@@ -107,7 +107,7 @@ pub struct Settling {
 
 /// Runs the settling sphere at `d_over_h` cells per diameter up to `t_end_s` (None: to the
 /// end of the digitized curve).
-pub fn settle(case: &TenCate, d_over_h: f64, t_end_s: Option<f64>, handover: Handover, dt_max_s: f64) -> Result<Settling, CouplerError> {
+pub fn settle(case: &TenCate, d_over_h: f64, t_end_s: Option<f64>, handover: Handover, dt_max_s: f64, reaction: bool) -> Result<Settling, CouplerError> {
     let h = D / d_over_h;
     let cells = [(0.100 / h).round() as usize, (0.160 / h).round() as usize, (0.100 / h).round() as usize];
     let ext = [cells[0] as f64 * h, cells[1] as f64 * h, cells[2] as f64 * h];
@@ -138,6 +138,7 @@ pub fn settle(case: &TenCate, d_over_h: f64, t_end_s: Option<f64>, handover: Han
         dem: dem::DemParams::default(),
         handover,
         occupancy: OccupancyParams::default(),
+        reaction,
     };
     let t0 = Instant::now();
     let (f, d) = build(&setup)?;
@@ -183,7 +184,7 @@ fn checks(case: &TenCate, size: Size) -> Result<Vec<Check>, CouplerError> {
     };
     let mut out = Vec::new();
     for &r in resolutions {
-        let s = settle(case, r, None, Handover::Overwrite, 5e-3)?;
+        let s = settle(case, r, None, Handover::Overwrite, 5e-3, true)?;
         let (peak_tol, rms_tol) = match size {
             // D/Δ = 6: what a coarse grid achieves (measured; see the README table).
             Size::Test => (0.10, 0.10),
