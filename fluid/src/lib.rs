@@ -32,6 +32,14 @@
 //!   all non-convective right-hand-side terms the integrator applied (−∇p/ρ̄, viscous,
 //!   buoyancy, forcing, F/ρ̄). Computed from ũⁿ⁺¹ BEFORE the coupler overwrites it.
 //!   [`FluidSolver::acceleration_without_force`] subtracts F/ρ̄_face (cheap, on demand).
+//! - Viscosity: explicit (Δt ≤ viscous_number·Δ²/ν) or Crank–Nicolson per RK stage
+//!   ([`ViscousTreatment::CrankNicolson`], [`viscous`]): three Helmholtz solves per stage with
+//!   the same transforms as the pressure (DST/DCT variants per velocity component), removing
+//!   the molecular limit; SGS stays explicit.
+//! - Threads: each solver owns a rayon pool of [`FluidParams::threads`] workers; every
+//!   reduction is per z-plane then summed in order, so results are bitwise identical for any
+//!   thread count (tested), and `step` performs no heap allocation (tested with a counting
+//!   allocator).
 //! - Errors: [`FluidError`] with the field name and the logical cell for non-finite or
 //!   non-positive inputs/outputs; bad parameters name the field and the allowed range.
 //!

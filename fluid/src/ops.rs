@@ -24,7 +24,7 @@ pub fn plane_max(g: &Grid, partials: &mut [f64], f: impl Fn(usize) -> f64 + Sync
     partials[..nz].iter().fold(0.0_f64, |a, &b| a.max(b))
 }
 
-/// Writes `factor`·∇·u into the Poisson B layout [j][k][i].
+/// Writes `factor`·∇·u into the Poisson B layout `[j][k][i]`.
 pub fn divergence_into_b(g: &Grid, vel: &FaceField, factor: f64, b: &mut [f64]) {
     let [nx, _, nz] = g.n;
     let s = g.strides();

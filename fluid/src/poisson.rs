@@ -10,8 +10,8 @@
 //! periodic wrap or zero-gradient (ghost = interior) at walls — exactly the divergence of the
 //! MAC gradient with zero normal velocity on walls. The constant mode is singular; the solver
 //! returns the solution whose last y entry of the mean mode is 0 (pressure is defined up to a
-//! constant). Work layouts: B = [j][k][i] (x–z planes per y index, where the x and z transforms
-//! run) and A = [k][j][i] (x–y planes per z index, where the y solve runs); i fastest.
+//! constant). Work layouts: B = `[j][k][i]` (x–z planes per y index, where the x and z transforms
+//! run) and A = `[k][j][i]` (x–y planes per z index, where the y solve runs); i fastest.
 
 use std::sync::Arc;
 
@@ -284,9 +284,9 @@ pub struct PoissonSolver {
     ty: Option<LineTransform>,
     /// Kind along y (end rules of the Thomas solve).
     ky: AxisKind,
-    /// Work array in B layout [j][k][i] (input and output of [`Self::solve`]).
+    /// Work array in B layout `[j][k][i]` (input and output of [`Self::solve`]).
     b: Vec<f64>,
-    /// Work array in A layout [k][j][i].
+    /// Work array in A layout `[k][j][i]`.
     a: Vec<f64>,
     scratch: Vec<LineScratch>,
 }
@@ -344,11 +344,11 @@ impl PoissonSolver {
         }
     }
 
-    /// The B-layout work array [j][k][i]: write f here before [`Self::solve`], read p after.
+    /// The B-layout work array `[j][k][i]`: write f here before [`Self::solve`], read p after.
     pub fn rhs_mut(&mut self) -> &mut [f64] {
         &mut self.b
     }
-    /// The solution in B layout [j][k][i] after [`Self::solve`].
+    /// The solution in B layout `[j][k][i]` after [`Self::solve`].
     pub fn solution(&self) -> &[f64] {
         &self.b
     }

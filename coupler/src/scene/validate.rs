@@ -99,7 +99,7 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
             );
         }
     }
-    let cell_count: u64 = s.domain.cells.iter().map(|&n| n as u64).product();
+    let cell_count: u64 = s.domain.cells.iter().fold(1u64, |acc, &n| acc.saturating_mul(n as u64));
     if cell_count > (1u64 << 31) {
         c.err(
             "domain.cells",
