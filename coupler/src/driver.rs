@@ -17,7 +17,8 @@ use crate::occupancy::OccupancyParams;
 use crate::progress::ProgressSink;
 use crate::record::{Recorder, RecorderOptions, RecorderSender};
 use crate::schema::{
-    Channel, DemDiagnostics, FluidDiagnostics, HydroLoads, Message, Occupancy, ParticleKinematics, StepControl,
+    Channel, DemDiagnostics, FluidDiagnostics, HydroLoads, Message, Occupancy, ParticleKinematics,
+    StepControl,
 };
 use crate::substep::{self, SubstepRequest};
 use crate::transport::Mode;
@@ -92,11 +93,19 @@ pub struct Coupling<F: FluidBackend, D: DemBackend> {
 impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     /// Handshake and start: grid to the DEM, particle properties to the fluid, initial ρ̄ and
     /// blending from the initial particle state.
-    pub fn start(mut fluid: F, mut dem: D, opts: StepOptions, recorder: Option<RecorderSender>) -> Result<Self, CouplerError> {
+    pub fn start(
+        mut fluid: F,
+        mut dem: D,
+        opts: StepOptions,
+        recorder: Option<RecorderSender>,
+    ) -> Result<Self, CouplerError> {
         if !(opts.dt_max_s > 0.0 && opts.dt_min_s > 0.0 && opts.dt_min_s <= opts.dt_max_s) {
             return Err(CouplerError::InvalidInput {
                 what: "coupling time steps".into(),
-                detail: format!("dt_min_s {} and dt_max_s {} must be > 0 with dt_min_s ≤ dt_max_s", opts.dt_min_s, opts.dt_max_s),
+                detail: format!(
+                    "dt_min_s {} and dt_max_s {} must be > 0 with dt_min_s ≤ dt_max_s",
+                    opts.dt_min_s, opts.dt_max_s
+                ),
             });
         }
         let grid = fluid.grid();
@@ -159,7 +168,7 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     /// left to `t_end_s`.
     pub fn next_dt(&self, t_end_s: f64) -> Result<f64, CouplerError> {
         let dt = self.stable_dt_s.min(self.opts.dt_max_s);
-        if !(dt >= self.opts.dt_min_s) {
+        if dt.is_nan() || dt < self.opts.dt_min_s {
             return Err(CouplerError::InvalidInput {
                 what: "fluid time step".into(),
                 detail: format!(
@@ -171,7 +180,13 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         let left = t_end_s - self.t_s;
         // Avoid a sliver step at the end: stretch to the end if within 1 % of dt, else take
         // half the remainder when the remainder is below two steps.
-        Ok(if left <= dt * 1.01 { left } else if left < 2.0 * dt { 0.5 * left } else { dt })
+        Ok(if left <= dt * 1.01 {
+            left
+        } else if left < 2.0 * dt {
+            0.5 * left
+        } else {
+            dt
+        })
     }
 
     /// One serial coupling step n → n+1 of size `dt_s` (DESIGN §3).
@@ -222,7 +237,11 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     }
 
     /// Steps until `t_end_s`, reporting progress; returns the last step's record.
-    pub fn run_until(&mut self, t_end_s: f64, progress: &mut dyn ProgressSink) -> Result<Option<StepRecord>, CouplerError> {
+    pub fn run_until(
+        &mut self,
+        t_end_s: f64,
+        progress: &mut dyn ProgressSink,
+    ) -> Result<Option<StepRecord>, CouplerError> {
         let mut last = None;
         while self.t_s < t_end_s * (1.0 - 1e-12) {
             let dt = self.next_dt(t_end_s)?;
@@ -273,6 +292,8 @@ pub struct RunOptions {
     pub mode: Mode,
     /// Handover mode of eqs. 7–8.
     pub handover: Handover,
+    /// Write `out_dir/summary.json` (the CLI writes its own, embedding the returned summary).
+    pub write_summary: bool,
 }
 
 /// Runs a coupled scene end to end: builds the backends, steps to `coupling.duration_s`,
@@ -289,15 +310,22 @@ pub fn run(
             detail: "false: the coupled driver needs the fluid; dry DEM scenes run through the bed generator".into(),
         });
     }
-    let particles = scene_particles(scene)?;
-    let (fluid, dem, step_opts) = crate::backend::build::from_scene(scene, &particles, opts.handover)?;
+    let particles = scene_particles(scene, &opts.out_dir)?;
+    let (fluid, dem, step_opts) =
+        crate::backend::build::from_scene(scene, &particles, opts.handover)?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| io_error(&opts.out_dir, e))?;
     let log_path = opts.out_dir.join("run.mcap");
     let recorder = if s.physics.recording {
         let policy = crate::backend::build::record_policy(&s.recording);
         let options = RecorderOptions { policy, ..Default::default() };
         let threads = rayon::current_num_threads();
-        let header = crate::record::LogHeader::standard(opts.mode.name(), threads, threads, &format!("{policy:?}"), Some(scene.text.clone()));
+        let header = crate::record::LogHeader::standard(
+            opts.mode.name(),
+            threads,
+            threads,
+            &format!("{policy:?}"),
+            Some(scene.text.clone()),
+        );
         Some(Recorder::start(&log_path, options, &header)?)
     } else {
         None
@@ -307,7 +335,9 @@ pub fn run(
     let t0 = Instant::now();
     progress.begin("coupled run", duration);
     let result = match opts.mode {
-        Mode::InProcess => drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress),
+        Mode::InProcess => {
+            drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress)
+        }
         Mode::Thread => {
             let f = FluidThread::spawn(fluid)?;
             let d = DemThread::spawn(dem)?;
@@ -351,9 +381,13 @@ pub fn run(
         threads: rayon::current_num_threads(),
         log,
     };
-    let path = opts.out_dir.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| CouplerError::InvalidInput { what: "summary".into(), detail: e.to_string() })?;
-    std::fs::write(&path, text).map_err(|e| io_error(&path, e))?;
+    if opts.write_summary {
+        let path = opts.out_dir.join("summary.json");
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| {
+            CouplerError::InvalidInput { what: "summary".into(), detail: e.to_string() }
+        })?;
+        std::fs::write(&path, text).map_err(|e| io_error(&path, e))?;
+    }
     Ok(summary)
 }
 
@@ -369,22 +403,52 @@ fn drive<F: FluidBackend, D: DemBackend>(
 }
 
 fn io_error(path: &Path, e: std::io::Error) -> CouplerError {
-    CouplerError::InvalidInput { what: path.display().to_string(), detail: format!("cannot write: {e}") }
+    CouplerError::InvalidInput {
+        what: path.display().to_string(),
+        detail: format!("cannot write: {e}"),
+    }
 }
 
-/// The particles of a scene as explicit spheres (list or saved bed file).
-fn scene_particles(scene: &crate::scene::LoadedScene) -> Result<Vec<crate::scene::types::ParticleSpec>, CouplerError> {
+/// The particles of a scene as explicit spheres: the list, the generated bed the bed stage
+/// saved as `out_dir/bed.csv`, or the scene's bed file.
+fn scene_particles(
+    scene: &crate::scene::LoadedScene,
+    out_dir: &Path,
+) -> Result<Vec<crate::scene::types::ParticleSpec>, CouplerError> {
     let p = &scene.scene.particles;
     if let Some(list) = &p.list {
         return Ok(list.clone());
     }
-    if p.bed.is_some() || p.file.is_some() {
-        return Err(CouplerError::InvalidInput {
-            what: "particles".into(),
-            detail: "generated beds and bed files are not wired into the coupled driver yet; give [[particles.list]]".into(),
+    let file = if p.bed.is_some() { Some(out_dir.join("bed.csv")) } else { scene.particle_file() };
+    let Some(file) = file else { return Ok(Vec::new()) };
+    let bed = dem::bed::load(&file)?;
+    let mut out = Vec::with_capacity(bed.len());
+    for k in 0..bed.len() {
+        if !bed.shape[k].is_ball() {
+            return Err(CouplerError::InvalidInput {
+                what: file.display().to_string(),
+                detail: format!(
+                    "particle {} is not a sphere; the coupled driver takes spheres from bed files",
+                    bed.id[k]
+                ),
+            });
+        }
+        let r = bed.radius_m[k];
+        let v = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        let x = bed.position_m[k];
+        out.push(crate::scene::types::ParticleSpec {
+            id: u32::try_from(bed.id[k]).map_err(|_| CouplerError::InvalidInput {
+                what: file.display().to_string(),
+                detail: format!("particle id {} does not fit in 32 bits", bed.id[k]),
+            })?,
+            diameter_m: 2.0 * r,
+            density_kg_m3: bed.mass_kg[k] / v,
+            position_m: [x.x, x.y, x.z],
+            velocity_m_s: [0.0; 3],
+            angular_velocity_rad_s: [0.0; 3],
         });
     }
-    Ok(Vec::new())
+    Ok(out)
 }
 
 /// Keeps the occupancy parameters type in the public API of this module.

@@ -115,6 +115,17 @@ pub enum CouplerError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// A run output (figure, CSV, VTK file) could not be produced for a reason other than I/O
+    /// (e.g. the plotting backend failed); I/O failures use [`CouplerError::Io`].
+    #[error("{action} {}: {detail}", path.display())]
+    Output {
+        /// What was being done, e.g. "drawing centroid plot".
+        action: String,
+        /// The file being written.
+        path: std::path::PathBuf,
+        /// What failed.
+        detail: String,
+    },
     /// A verification case name is not known.
     #[error("unknown verification case '{name}'; known cases: {known}")]
     UnknownCase {

@@ -31,6 +31,19 @@
 //! state of the fluid step, which contains no F, so the F term of (5)–(6) is zero in overwrite
 //! mode; [`hydro_loads`] keeps the general form for the source mode.
 //!
+//! **Momentum reaction (a correction of the literal scheme).** With the volume-weighted blend
+//! (7), the exchange gives the mixture the momentum H = Σ F^{n+1} Δ³ Δt, and physically H may
+//! only be what the walls gave the particles through contacts, J_c. The literal scheme does not
+//! charge the particle for H − J_c: in Ten Cate's settling sphere (D/Δ = 6, Re 1.5) H/Δt is a
+//! steady −5.1e-4 N, 20 % of the submerged weight, pushed into the fluid for free, and the
+//! terminal speed comes out 24 % high (0.0448 vs 0.036 m/s; 22 % at D/Δ = 8), getting worse as
+//! Δt shrinks (more blends per second). The fluid backend therefore adds −(H_p − J_c,p)/Δt to
+//! particle p's next load, with H_p this update's handover attributed to the particle
+//! ([`Exchange::handover_per_particle`]) and J_c,p = m Δu_p − F_load Δt (exact for the DEM's
+//! velocity-Verlet step with the load held fixed, as the `momentum` case checks). That halves
+//! the Ten Cate error (+12.5 % at D/Δ = 6, +11.9 % at D/Δ = 8). Torque is not corrected yet.
+//! `FluidAdapter::with_reaction(false)` gives the literal scheme.
+//!
 //! **Gravity.** The submerged weight (ρ_p − ρ)V g reaches the particle through the fluid term
 //! (ρ̄ − ρ)g inside Dũ/Dt; a coupled DEM must run with gravity off (`backend::dem` enforces it).
 //!
@@ -121,7 +134,13 @@ fn face_cells(grid: &GridSpec, ax: usize, idx: [usize; 3]) -> ([usize; 3], [usiz
 
 /// ρ̄ at interior face `idx` normal to `ax`: mean of the two neighbouring centres.
 #[inline]
-pub fn face_density<L: FieldLayout>(grid: &GridSpec, layout: &L, rho: &[f64], ax: usize, idx: [usize; 3]) -> f64 {
+pub fn face_density<L: FieldLayout>(
+    grid: &GridSpec,
+    layout: &L,
+    rho: &[f64],
+    ax: usize,
+    idx: [usize; 3],
+) -> f64 {
     let (lo, hi) = face_cells(grid, ax, idx);
     0.5 * (rho[layout.index(Location::Centre, lo)] + rho[layout.index(Location::Centre, hi)])
 }
@@ -177,7 +196,12 @@ pub fn hydro_loads<L: FieldLayout>(
 }
 
 /// Mixture momentum Σ ρ̄_face u Δ³ over the interior faces, kg·m/s (diagnostics; O(cells)).
-pub fn mixture_momentum<L: FieldLayout>(grid: &GridSpec, layout: &L, rho: &[f64], vel: [&[f64]; 3]) -> [f64; 3] {
+pub fn mixture_momentum<L: FieldLayout>(
+    grid: &GridSpec,
+    layout: &L,
+    rho: &[f64],
+    vel: [&[f64]; 3],
+) -> [f64; 3] {
     let mut m = [0.0; 3];
     let vol = grid.cell_volume_m3();
     for ax in 0..3 {
@@ -250,7 +274,12 @@ pub struct Exchange {
 impl Exchange {
     /// An exchange for `grid` with pure-fluid density `fluid_density_kg_m3`; `layout_len` is the
     /// length of the field arrays.
-    pub fn new(grid: GridSpec, fluid_density_kg_m3: f64, mode: Handover, layout_len: usize) -> Self {
+    pub fn new(
+        grid: GridSpec,
+        fluid_density_kg_m3: f64,
+        mode: Handover,
+        layout_len: usize,
+    ) -> Self {
         Self {
             grid,
             fluid_density_kg_m3,
@@ -284,7 +313,13 @@ impl Exchange {
     /// Sets ρ̄ by eq. 4 from `occ` (centre fractions), restoring the cells of the previous
     /// occupancy to ρ first. Several particles in one cell add up; the total is clamped to 1 by
     /// scaling each share. Used at start-up; [`Exchange::update`] calls it every step.
-    pub fn set_density<L: FieldLayout>(&mut self, layout: &L, occ: &Occupancy, particles: &ParticleView, rho: &mut [f64]) {
+    pub fn set_density<L: FieldLayout>(
+        &mut self,
+        layout: &L,
+        occ: &Occupancy,
+        particles: &ParticleView,
+        rho: &mut [f64],
+    ) {
         let g = &self.grid;
         let rf = self.fluid_density_kg_m3;
         for &c in &self.prev_centre.cell {
@@ -292,13 +327,15 @@ impl Exchange {
         }
         let s = occ.get(Location::Centre);
         for e in 0..s.len() {
-            let id = layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+            let id =
+                layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
             let p = s.particle[e] as usize;
             self.phi[id] += s.fraction[e];
             self.acc[id] += (particles.density_kg_m3[p] - rf) * s.fraction[e];
         }
         for e in 0..s.len() {
-            let id = layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+            let id =
+                layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
             if self.phi[id] != 0.0 {
                 let scale = if self.phi[id] > 1.0 { 1.0 / self.phi[id] } else { 1.0 };
                 rho[id] = rf + self.acc[id] * scale;
@@ -365,7 +402,14 @@ impl Exchange {
                 if mark[id] == 0 {
                     mark[id] = 1;
                     let m_old = face_density(g, layout, rho, ax, idx) * vel[ax][id];
-                    list.push(Touched { id, idx, m_old, u_new: vel[ax][id], f_dt: 0.0, done: false });
+                    list.push(Touched {
+                        id,
+                        idx,
+                        m_old,
+                        u_new: vel[ax][id],
+                        f_dt: 0.0,
+                        done: false,
+                    });
                 }
             };
             for cells in [&self.prev_centre.cell, &occ.get(Location::Centre).cell] {
@@ -497,7 +541,8 @@ impl Exchange {
                     let slot = self.mark[id] as usize - 1;
                     if !self.touched[ax][slot].done && self.phi[id] > 0.0 {
                         let p = src.particle[e] as usize;
-                        self.per_particle[p][ax] += self.touched[ax][slot].f_dt * vol * src.fraction[e] / self.phi[id];
+                        self.per_particle[p][ax] +=
+                            self.touched[ax][slot].f_dt * vol * src.fraction[e] / self.phi[id];
                     }
                 }
                 for e in 0..src.len() {
@@ -522,7 +567,10 @@ impl Exchange {
                 self.acc[t.id] = 0.0;
                 if !t.done {
                     let (lo, hi) = face_cells(g, ax, t.idx);
-                    let o = [lo, hi].iter().map(|c| self.owner[layout.index(Location::Centre, *c)]).find(|o| *o != 0);
+                    let o = [lo, hi]
+                        .iter()
+                        .map(|c| self.owner[layout.index(Location::Centre, *c)])
+                        .find(|o| *o != 0);
                     if let Some(o) = o {
                         self.per_particle[o as usize - 1][ax] += t.f_dt * vol;
                     }
@@ -549,13 +597,24 @@ mod tests {
     use crate::occupancy::{self, Body, OccupancyParams};
 
     fn setup(periodic: bool) -> (GridSpec, DenseLayout) {
-        let g = GridSpec { n: [12, 12, 12], spacing_m: 0.01, origin_m: [0.0; 3], periodic: [periodic; 3] };
+        let g = GridSpec {
+            n: [12, 12, 12],
+            spacing_m: 0.01,
+            origin_m: [0.0; 3],
+            periodic: [periodic; 3],
+        };
         (g.clone(), DenseLayout(g))
     }
 
     fn occ_of(g: &GridSpec, x: [f64; 3], r: f64) -> Occupancy {
         let mut o = Occupancy::default();
-        occupancy::compute(g, &OccupancyParams::default(), &[x], &[Body::Sphere { radius_m: r }], &mut o);
+        occupancy::compute(
+            g,
+            &OccupancyParams::default(),
+            &[x],
+            &[Body::Sphere { radius_m: r }],
+            &mut o,
+        );
         o
     }
 
@@ -567,7 +626,12 @@ mod tests {
         let occ = occ_of(&g, x, r);
         let a = [vec![1.5; l.len()], vec![-2.0; l.len()], vec![0.25; l.len()]];
         let rho = vec![1000.0; l.len()];
-        let pv = ParticleView { position_m: &x, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &[1200.0] };
+        let pv = ParticleView {
+            position_m: &x,
+            velocity_m_s: &[0.0; 3],
+            omega_rad_s: &[0.0; 3],
+            density_kg_m3: &[1200.0],
+        };
         let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
         hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
         let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
@@ -598,14 +662,23 @@ mod tests {
                 for j in 0..d[1] {
                     for i in 0..d[0] {
                         let r = g.min_image(sub(g.position(loc, [i, j, k]), x));
-                        let c = [alpha[1] * r[2] - alpha[2] * r[1], alpha[2] * r[0] - alpha[0] * r[2], alpha[0] * r[1] - alpha[1] * r[0]];
+                        let c = [
+                            alpha[1] * r[2] - alpha[2] * r[1],
+                            alpha[2] * r[0] - alpha[0] * r[2],
+                            alpha[0] * r[1] - alpha[1] * r[0],
+                        ];
                         a[ax][l.index(loc, [i, j, k])] = c[ax];
                     }
                 }
             }
         }
         let rho = vec![1000.0; l.len()];
-        let pv = ParticleView { position_m: &x, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &[1000.0] };
+        let pv = ParticleView {
+            position_m: &x,
+            velocity_m_s: &[0.0; 3],
+            omega_rad_s: &[0.0; 3],
+            density_kg_m3: &[1000.0],
+        };
         let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
         hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
         let m = 1000.0 * 4.0 / 3.0 * std::f64::consts::PI * rad.powi(3);
@@ -656,10 +729,17 @@ mod tests {
         let mut ex = Exchange::new(g.clone(), 1000.0, Handover::Overwrite, n);
         let mut rho = vec![1000.0; n];
         let o0 = occ_of(&g, x0, r);
-        let pv0 = ParticleView { position_m: &x0, velocity_m_s: &[0.0; 3], omega_rad_s: &[0.0; 3], density_kg_m3: &dens };
+        let pv0 = ParticleView {
+            position_m: &x0,
+            velocity_m_s: &[0.0; 3],
+            omega_rad_s: &[0.0; 3],
+            density_kg_m3: &dens,
+        };
         ex.set_density(&l, &o0, &pv0, &mut rho);
         // A non-trivial velocity field.
-        let mut vel: [Vec<f64>; 3] = std::array::from_fn(|a| (0..n).map(|i| ((i * (a + 3)) % 17) as f64 * 1e-3 - 0.008).collect());
+        let mut vel: [Vec<f64>; 3] = std::array::from_fn(|a| {
+            (0..n).map(|i| ((i * (a + 3)) % 17) as f64 * 1e-3 - 0.008).collect()
+        });
         for ax in 0..3 {
             let loc = Location::Face(ax);
             let d = g.dims(loc);
@@ -676,7 +756,12 @@ mod tests {
         let mut force: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
         let before = mixture_momentum(&g, &l, &rho, [&vel[0], &vel[1], &vel[2]]);
         let o1 = occ_of(&g, x1, r);
-        let pv1 = ParticleView { position_m: &x1, velocity_m_s: &[0.01, -0.02, 0.005], omega_rad_s: &[1.0, 2.0, -3.0], density_kg_m3: &dens };
+        let pv1 = ParticleView {
+            position_m: &x1,
+            velocity_m_s: &[0.01, -0.02, 0.005],
+            omega_rad_s: &[1.0, 2.0, -3.0],
+            density_kg_m3: &dens,
+        };
         let [v0, v1, v2] = &mut vel;
         let [f0, f1, f2] = &mut force;
         let rep = ex.update(&l, &o1, &pv1, &mut rho, [v0, v1, v2], [f0, f1, f2], 1e-3);
@@ -684,14 +769,25 @@ mod tests {
         let scale = 1000.0 * 0.12f64.powi(3) * 0.01;
         for ax in 0..3 {
             let d = after[ax] - before[ax];
-            assert!((d - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale, "axis {ax}: {d} vs {}", rep.momentum_kg_m_s[ax]);
+            assert!(
+                (d - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale,
+                "axis {ax}: {d} vs {}",
+                rep.momentum_kg_m_s[ax]
+            );
             assert!((rep.state_change_kg_m_s[ax] - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale);
-            assert!(rep.source_defect[ax].abs() > 1e-9 * scale, "the particle moved: defect expected");
+            assert!(
+                rep.source_defect[ax].abs() > 1e-9 * scale,
+                "the particle moved: defect expected"
+            );
         }
         // Attribution: the per-particle handovers sum to the total.
         for ax in 0..3 {
             let sum: f64 = ex.handover_per_particle().iter().map(|h| h[ax]).sum();
-            assert!((sum - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale, "axis {ax}: {sum} vs {}", rep.momentum_kg_m_s[ax]);
+            assert!(
+                (sum - rep.momentum_kg_m_s[ax]).abs() < 1e-13 * scale,
+                "axis {ax}: {sum} vs {}",
+                rep.momentum_kg_m_s[ax]
+            );
         }
         // Fully covered faces now move rigidly.
         let s = o1.get(Location::Face(1));

@@ -4,9 +4,11 @@
 pub mod backend;
 pub mod driver;
 pub mod cli;
+pub mod compare;
 pub mod error;
 pub mod exchange;
 pub mod occupancy;
+pub mod output;
 pub mod inspect;
 pub mod record;
 pub mod progress;

@@ -73,13 +73,19 @@ impl GridSpec {
         if !(self.spacing_m.is_finite() && self.spacing_m > 0.0) {
             return Err(CouplerError::InvalidInput {
                 what: "grid.spacing_m".into(),
-                detail: format!("{} is not a positive finite length; give the cell size in m", self.spacing_m),
+                detail: format!(
+                    "{} is not a positive finite length; give the cell size in m",
+                    self.spacing_m
+                ),
             });
         }
         if self.n.contains(&0) {
             return Err(CouplerError::InvalidInput {
                 what: "grid.n".into(),
-                detail: format!("{:?} has an axis with no cells; every axis needs at least 1", self.n),
+                detail: format!(
+                    "{:?} has an axis with no cells; every axis needs at least 1",
+                    self.n
+                ),
             });
         }
         let faces: usize = (self.n[0] + 1) * (self.n[1] + 1) * (self.n[2] + 1);
@@ -101,10 +107,10 @@ impl GridSpec {
     /// Number of points of `loc` along each axis.
     pub fn dims(&self, loc: Location) -> [usize; 3] {
         let mut d = self.n;
-        if let Location::Face(a) = loc {
-            if !self.periodic[a] {
-                d[a] += 1;
-            }
+        if let Location::Face(a) = loc
+            && !self.periodic[a]
+        {
+            d[a] += 1;
         }
         d
     }
@@ -259,18 +265,27 @@ impl Occupancy {
     /// Σ over entries of particle `p` at `loc` of φ·Δ³, m³ (the particle volume seen there).
     pub fn volume_m3(&self, grid: &GridSpec, loc: Location, p: u32) -> f64 {
         let s = self.get(loc);
-        let v: f64 = s.particle.iter().zip(&s.fraction).filter(|(q, _)| **q == p).map(|(_, f)| f).sum();
+        let v: f64 =
+            s.particle.iter().zip(&s.fraction).filter(|(q, _)| **q == p).map(|(_, f)| f).sum();
         v * grid.cell_volume_m3()
     }
 }
 
 /// Checks a particle set before occupancy: finite positions, positive radii smaller than half
 /// the period on periodic axes (a particle must not overlap its own periodic image).
-pub fn validate_bodies(grid: &GridSpec, centres_m: &[[f64; 3]], bodies: &[Body]) -> Result<(), CouplerError> {
+pub fn validate_bodies(
+    grid: &GridSpec,
+    centres_m: &[[f64; 3]],
+    bodies: &[Body],
+) -> Result<(), CouplerError> {
     if centres_m.len() != bodies.len() {
         return Err(CouplerError::InvalidInput {
             what: "occupancy particles".into(),
-            detail: format!("{} centres but {} bodies; give one body per particle", centres_m.len(), bodies.len()),
+            detail: format!(
+                "{} centres but {} bodies; give one body per particle",
+                centres_m.len(),
+                bodies.len()
+            ),
         });
     }
     let l = grid.length_m();
@@ -315,7 +330,13 @@ pub fn compute(
     bodies: &[Body],
     out: &mut Occupancy,
 ) {
-    compute_with(grid, params, centres_m.len().min(bodies.len()), |p| (centres_m[p], bodies[p]), out);
+    compute_with(
+        grid,
+        params,
+        centres_m.len().min(bodies.len()),
+        |p| (centres_m[p], bodies[p]),
+        out,
+    );
 }
 
 /// As [`compute`], with particle `p`'s centre and body given by `particle(p)` for
@@ -371,8 +392,9 @@ fn particle_at(
                 let u = [i, j, k];
                 // Control-volume bounds relative to the particle centre (unwrapped indices, so
                 // this is the minimum image).
-                let bl: [f64; 3] =
-                    std::array::from_fn(|a| grid.origin_m[a] + (u[a] as f64 + o[a] - 0.5) * h - c[a]);
+                let bl: [f64; 3] = std::array::from_fn(|a| {
+                    grid.origin_m[a] + (u[a] as f64 + o[a] - 0.5) * h - c[a]
+                });
                 let bh: [f64; 3] = std::array::from_fn(|a| bl[a] + h);
                 let mut near2 = 0.0;
                 let mut far2 = 0.0;
@@ -418,7 +440,11 @@ fn sorted_range(lo: i64, hi: i64, n: usize, periodic: bool) -> impl Iterator<Ite
     let n = n as i64;
     // First unwrapped index whose wrapped value is 0 (if the range wraps).
     let split = if periodic { lo + (n - lo.rem_euclid(n)) % n } else { lo };
-    let (a, b) = if periodic && split > lo && split <= hi { (split..=hi, lo..=split - 1) } else { (lo..=hi, 1..=0) };
+    let (a, b) = if periodic && split > lo && split <= hi {
+        (split..=hi, lo..=split - 1)
+    } else {
+        (lo..=hi, hi + 1..=hi)
+    };
     a.chain(b)
 }
 
@@ -704,7 +730,12 @@ mod tests {
             let c = [[1.0 + 0.1 * s as f64 / 64.0, 1.05, 1.03]];
             compute(&g, &OccupancyParams::default(), &c, &b, &mut occ);
             let f = occ.get(Location::Centre);
-            let v = f.cell.iter().zip(&f.fraction).find(|(c, _)| **c as usize == cell).map_or(0.0, |(_, f)| *f);
+            let v = f
+                .cell
+                .iter()
+                .zip(&f.fraction)
+                .find(|(c, _)| **c as usize == cell)
+                .map_or(0.0, |(_, f)| *f);
             vals.push(v);
         }
         assert!(vals[0] == 0.0 && vals[128] > 0.5, "the sphere must sweep into the cell");
@@ -731,7 +762,11 @@ mod tests {
                 }
             }
             let reference = inside as f64 / 1e6;
-            assert!((vals[s] - reference).abs() < 2e-3, "s {s}: {} vs sampled {reference}", vals[s]);
+            assert!(
+                (vals[s] - reference).abs() < 2e-3,
+                "s {s}: {} vs sampled {reference}",
+                vals[s]
+            );
         }
     }
 }

@@ -29,10 +29,12 @@ pub fn stable_count(dt_fluid_s: f64, dt_dem_stable_s: f64) -> Result<u32, Couple
             detail: format!("{dt_fluid_s} s is not a positive finite step"),
         });
     }
-    if !(dt_dem_stable_s > 0.0) || dt_dem_stable_s.is_nan() {
+    if dt_dem_stable_s.is_nan() || dt_dem_stable_s <= 0.0 {
         return Err(CouplerError::InvalidInput {
             what: "DEM stable sub-step".into(),
-            detail: format!("{dt_dem_stable_s} s is not positive; check the contact stiffness and particle masses"),
+            detail: format!(
+                "{dt_dem_stable_s} s is not positive; check the contact stiffness and particle masses"
+            ),
         });
     }
     if dt_dem_stable_s.is_infinite() {
@@ -52,7 +54,11 @@ pub fn stable_count(dt_fluid_s: f64, dt_dem_stable_s: f64) -> Result<u32, Couple
 }
 
 /// The sub-step count to use this step: the stable count, or the request if it is not below it.
-pub fn choose(dt_fluid_s: f64, dt_dem_stable_s: f64, request: SubstepRequest) -> Result<u32, CouplerError> {
+pub fn choose(
+    dt_fluid_s: f64,
+    dt_dem_stable_s: f64,
+    request: SubstepRequest,
+) -> Result<u32, CouplerError> {
     let stable = stable_count(dt_fluid_s, dt_dem_stable_s)?;
     match request {
         SubstepRequest::Auto => Ok(stable),
@@ -85,7 +91,10 @@ mod tests {
     #[test]
     fn a_request_below_the_stable_count_is_refused_with_the_limit() {
         assert_eq!(choose(1e-3, 1e-4, SubstepRequest::Fixed(20)).ok(), Some(20));
-        let e = choose(1e-3, 1e-4, SubstepRequest::Fixed(4)).err().map(|e| e.to_string()).unwrap_or_default();
+        let e = choose(1e-3, 1e-4, SubstepRequest::Fixed(4))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(e.contains("at least 10"), "{e}");
         assert!(choose(-1.0, 1e-4, SubstepRequest::Auto).is_err());
         assert!(choose(1e-3, 0.0, SubstepRequest::Auto).is_err());

@@ -23,8 +23,13 @@ const DT: f64 = 1.5e-5;
 const HEIGHT: f64 = 0.4;
 
 fn world(box_x: f64, box_z: f64) -> Result<World, DemError> {
-    Ok(World::new(Vec3::zeros(), Vec3::new(box_x, HEIGHT, box_z), [true, false, true], Gravity::earth_minus_y())?
-        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?))
+    Ok(World::new(
+        Vec3::zeros(),
+        Vec3::new(box_x, HEIGHT, box_z),
+        [true, false, true],
+        Gravity::earth_minus_y(),
+    )?
+    .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?))
 }
 
 fn params() -> DemParams {
@@ -32,7 +37,9 @@ fn params() -> DemParams {
 }
 
 fn cache_dir() -> PathBuf {
-    let t = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("target"));
+    let t = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("target"));
     t.join("dem-bench")
 }
 
@@ -44,7 +51,10 @@ fn settled_bed(scale: usize) -> Result<(Particles, World), DemError> {
     if let Ok(p) = bed::load(&path) {
         return Ok((p, w));
     }
-    std::fs::create_dir_all(cache_dir()).map_err(|e| DemError::BedFile { path: cache_dir().display().to_string(), reason: e.to_string() })?;
+    std::fs::create_dir_all(cache_dir()).map_err(|e| DemError::BedFile {
+        path: cache_dir().display().to_string(),
+        reason: e.to_string(),
+    })?;
     let spec = BedSpec {
         classes: vec![
             SizeClass { diameter_m: 0.005, count: 770 * scale, density_kg_m3: 1318.0 },
@@ -63,7 +73,13 @@ fn settled_bed(scale: usize) -> Result<(Particles, World), DemError> {
         dem.advance(&mut p, &[], &[], DT * 1000.0, 1000)?;
         if k % 10 == 9 {
             p.sort_spatially(&w.min_m, 0.016);
-            eprintln!("  settling {} particles: {} steps, KE {:.3e} J ({:.0} s)", p.len(), (k + 1) * 1000, p.kinetic_energy_j(), t0.elapsed().as_secs_f64());
+            eprintln!(
+                "  settling {} particles: {} steps, KE {:.3e} J ({:.0} s)",
+                p.len(),
+                (k + 1) * 1000,
+                p.kinetic_energy_j(),
+                t0.elapsed().as_secs_f64()
+            );
         }
     }
     bed::save(&p, &path)?;
@@ -89,8 +105,16 @@ fn tiled(p: &Particles, w: &World, n: usize) -> Result<(Particles, World), DemEr
 }
 
 /// Particle-sub-steps per second of this crate on `threads` threads.
-fn time_ours(p: &Particles, w: &World, threads: usize, steps: usize) -> Result<(f64, f64), DemError> {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| DemError::Peer { reason: e.to_string() })?;
+fn time_ours(
+    p: &Particles,
+    w: &World,
+    threads: usize,
+    steps: usize,
+) -> Result<(f64, f64), DemError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| DemError::Peer { reason: e.to_string() })?;
     pool.install(|| {
         let mut q = p.clone();
         let mut dem = Dem::new(w.clone(), ContactLaw::default(), params())?;
@@ -102,13 +126,21 @@ fn time_ours(p: &Particles, w: &World, threads: usize, steps: usize) -> Result<(
     })
 }
 
-fn time_peer(p: &Particles, w: &World, procs: usize, steps: usize, tag: &str) -> Result<f64, DemError> {
+fn time_peer(
+    p: &Particles,
+    w: &World,
+    procs: usize,
+    steps: usize,
+    tag: &str,
+) -> Result<f64, DemError> {
     let dir = cache_dir().join(format!("liggghts-{tag}-{procs}"));
     std::fs::create_dir_all(&dir).map_err(|e| DemError::Peer { reason: e.to_string() })?;
     dem::liggghts::write_data(p, &w.min_m, &w.max_m, &dir.join("bed.data"))?;
     let input = dem::liggghts::seed_bed_timing_input("bed.data", steps as u64)?;
     let (loops, _) = dem::liggghts::run(&input, &dir, procs)?;
-    let last = loops.last().ok_or_else(|| DemError::Peer { reason: "no 'Loop time' line in the LIGGGHTS output".into() })?;
+    let last = loops.last().ok_or_else(|| DemError::Peer {
+        reason: "no 'Loop time' line in the LIGGGHTS output".into(),
+    })?;
     Ok(last.particle_steps_per_s())
 }
 
@@ -123,8 +155,14 @@ fn main() -> Result<(), DemError> {
     if peer {
         dem::liggghts::find_binary()?;
     }
-    println!("machine: {} logical CPUs; timed steps per run: {steps}; dt = {DT} s", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
-    println!("{:>7} {:>6} | {:>10} {:>10} {:>6} | {:>10} {:>10} {:>6} | {:>8}", "N", "pairs/N", "ours 1T", "LIG 1P", "ratio", "ours 2T", "LIG 2P", "ratio", "ns/p-s 1T");
+    println!(
+        "machine: {} logical CPUs; timed steps per run: {steps}; dt = {DT} s",
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
+    );
+    println!(
+        "{:>7} {:>6} | {:>10} {:>10} {:>6} | {:>10} {:>10} {:>6} | {:>8}",
+        "N", "pairs/N", "ours 1T", "LIG 1P", "ratio", "ours 2T", "LIG 2P", "ratio", "ns/p-s 1T"
+    );
     let mut base_cost = None;
     for &n in &sizes {
         let (p, w) = match n {
@@ -141,14 +179,31 @@ fn main() -> Result<(), DemError> {
         };
         let (o1, ppn) = time_ours(&p, &w, 1, steps)?;
         let (o2, _) = time_ours(&p, &w, 2, steps)?;
-        let (l1, l2) = if peer { (time_peer(&p, &w, 1, steps, &n.to_string())?, time_peer(&p, &w, 2, steps, &n.to_string())?) } else { (f64::NAN, f64::NAN) };
+        let (l1, l2) = if peer {
+            (
+                time_peer(&p, &w, 1, steps, &n.to_string())?,
+                time_peer(&p, &w, 2, steps, &n.to_string())?,
+            )
+        } else {
+            (f64::NAN, f64::NAN)
+        };
         let cost = 1e9 / o1;
         base_cost.get_or_insert(cost);
         println!(
             "{:>7} {:>6.2} | {:>9.2}M {:>9.2}M {:>6.2} | {:>9.2}M {:>9.2}M {:>6.2} | {:>8.1}",
-            p.len(), ppn, o1 / 1e6, l1 / 1e6, o1 / l1, o2 / 1e6, l2 / 1e6, o2 / l2, cost
+            p.len(),
+            ppn,
+            o1 / 1e6,
+            l1 / 1e6,
+            o1 / l1,
+            o2 / 1e6,
+            l2 / 1e6,
+            o2 / l2,
+            cost
         );
     }
-    println!("(M = million particle-sub-steps per second; ratio = ours / LIGGGHTS; ns/p-s = ns per particle-sub-step)");
+    println!(
+        "(M = million particle-sub-steps per second; ratio = ours / LIGGGHTS; ns/p-s = ns per particle-sub-step)"
+    );
     Ok(())
 }

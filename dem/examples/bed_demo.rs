@@ -2,8 +2,13 @@
 use dem::bed::*;
 use dem::*;
 fn main() -> Result<(), DemError> {
-    let world = World::new(Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.05, 0.3, 0.05), [true, false, true], Gravity::earth_minus_y())?
-        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
+    let world = World::new(
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::new(0.05, 0.3, 0.05),
+        [true, false, true],
+        Gravity::earth_minus_y(),
+    )?
+    .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
     let spec = BedSpec {
         classes: vec![
             SizeClass { diameter_m: 0.005, count: 770 / 4, density_kg_m3: 1318.0 },
@@ -20,7 +25,9 @@ fn main() -> Result<(), DemError> {
     println!("inserted {} in {:?}", p.len(), t0.elapsed());
     let law = ContactLaw::default();
     let rep = settle(&mut p, &world, &law, &SettleParams::default(), &mut |pr| {
-        if pr.steps % 2000 < 200 { println!("{pr:?}") }
+        if pr.steps % 2000 < 200 {
+            println!("{pr:?}")
+        }
     })?;
     println!("{rep:?} wall {:?}", t0.elapsed());
     let st = stats(&p, &world, &Vec3::new(0.0, 1.0, 0.0))?;

@@ -14,12 +14,12 @@ use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::DemError;
 use crate::contact::ContactLaw;
 use crate::error::check_param;
 use crate::particles::{Particles, Quat, Vec3};
 use crate::solver::{Dem, DemParams, check_no_overlap};
 use crate::world::{Gravity, World};
-use crate::DemError;
 
 /// The CSV header of a bed file.
 pub const HEADER: &str = "id,class,radius_m,density_kg_m3,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s,qw,qx,qy,qz";
@@ -73,11 +73,29 @@ impl Default for BedSpec {
 /// Overlaps across periodic boundaries of `world` are checked with the minimum image.
 pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemError> {
     for (k, c) in spec.classes.iter().enumerate() {
-        check_param(c.diameter_m > 0.0 && c.diameter_m.is_finite(), &format!("classes[{k}].diameter_m"), c.diameter_m, "> 0", "a sphere needs a size")?;
-        check_param(c.density_kg_m3 > 0.0 && c.density_kg_m3.is_finite(), &format!("classes[{k}].density_kg_m3"), c.density_kg_m3, "> 0", "a particle needs mass")?;
+        check_param(
+            c.diameter_m > 0.0 && c.diameter_m.is_finite(),
+            &format!("classes[{k}].diameter_m"),
+            c.diameter_m,
+            "> 0",
+            "a sphere needs a size",
+        )?;
+        check_param(
+            c.density_kg_m3 > 0.0 && c.density_kg_m3.is_finite(),
+            &format!("classes[{k}].density_kg_m3"),
+            c.density_kg_m3,
+            "> 0",
+            "a particle needs mass",
+        )?;
     }
     for a in 0..3 {
-        check_param(spec.region_max_m[a] > spec.region_min_m[a], &format!("region_max_m[{a}] - region_min_m[{a}]"), spec.region_max_m[a] - spec.region_min_m[a], "> 0", "the region must have a volume")?;
+        check_param(
+            spec.region_max_m[a] > spec.region_min_m[a],
+            &format!("region_max_m[{a}] - region_min_m[{a}]"),
+            spec.region_max_m[a] - spec.region_min_m[a],
+            "> 0",
+            "the region must have a volume",
+        )?;
         check_param(
             spec.region_min_m[a] >= world.min_m[a] && spec.region_max_m[a] <= world.max_m[a],
             &format!("region [{}, {}] on axis {a}", spec.region_min_m[a], spec.region_max_m[a]),
@@ -111,7 +129,9 @@ pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemErro
     };
     let mut grid: Vec<Vec<u32>> = vec![Vec::new(); total_cells];
     let mut order: Vec<usize> = (0..spec.classes.len()).collect();
-    order.sort_by(|&a, &b| spec.classes[b].diameter_m.total_cmp(&spec.classes[a].diameter_m).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| {
+        spec.classes[b].diameter_m.total_cmp(&spec.classes[a].diameter_m).then(a.cmp(&b))
+    });
     let mut first_id = vec![0u64; spec.classes.len()];
     let mut acc = 0u64;
     for (k, c) in spec.classes.iter().enumerate() {
@@ -129,7 +149,13 @@ pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemErro
         let lo = spec.region_min_m + Vec3::repeat(r);
         let hi = spec.region_max_m - Vec3::repeat(r);
         if (0..3).any(|a| hi[a] < lo[a]) && c.count > 0 {
-            return Err(DemError::PackingImpossible { index, class: k, diameter_m: c.diameter_m, attempts: 0, placed: index });
+            return Err(DemError::PackingImpossible {
+                index,
+                class: k,
+                diameter_m: c.diameter_m,
+                attempts: 0,
+                placed: index,
+            });
         }
         for m in 0..c.count {
             let mut ok = false;
@@ -186,7 +212,13 @@ pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemErro
                 }
             }
             if !ok {
-                return Err(DemError::PackingImpossible { index, class: k, diameter_m: c.diameter_m, attempts: spec.max_attempts, placed: index });
+                return Err(DemError::PackingImpossible {
+                    index,
+                    class: k,
+                    diameter_m: c.diameter_m,
+                    attempts: spec.max_attempts,
+                    placed: index,
+                });
             }
             index += 1;
         }
@@ -196,7 +228,13 @@ pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemErro
     by_id.sort_by_key(|&i| p.id[i]);
     let mut q = Particles::new();
     for &i in &by_id {
-        q.push_ball(p.id[i], p.class[i], p.position_m[i], p.radius_m[i], spec.classes[p.class[i] as usize].density_kg_m3)?;
+        q.push_ball(
+            p.id[i],
+            p.class[i],
+            p.position_m[i],
+            p.radius_m[i],
+            spec.classes[p.class[i] as usize].density_kg_m3,
+        )?;
     }
     Ok(q)
 }
@@ -219,7 +257,13 @@ pub struct SettleParams {
 
 impl Default for SettleParams {
     fn default() -> Self {
-        Self { ke_threshold_j_per_kg: 1e-6, max_time_s: 10.0, check_every_s: 0.01, dt_s: None, dem: DemParams::default() }
+        Self {
+            ke_threshold_j_per_kg: 1e-6,
+            max_time_s: 10.0,
+            check_every_s: 0.01,
+            dt_s: None,
+            dem: DemParams::default(),
+        }
     }
 }
 
@@ -256,7 +300,13 @@ pub struct SettleReport {
 /// Settles `p` under the gravity of `world` (which must be on) until the kinetic energy per
 /// unit mass is below the threshold, after at least the free-fall time of the highest particle
 /// to the lowest. Particle slots are sorted spatially (ids unchanged).
-pub fn settle(p: &mut Particles, world: &World, law: &ContactLaw, params: &SettleParams, progress: &mut dyn FnMut(SettleProgress)) -> Result<SettleReport, DemError> {
+pub fn settle(
+    p: &mut Particles,
+    world: &World,
+    law: &ContactLaw,
+    params: &SettleParams,
+    progress: &mut dyn FnMut(SettleProgress),
+) -> Result<SettleReport, DemError> {
     let g = match world.gravity {
         Gravity::On { acceleration_m_s2 } if acceleration_m_s2.norm() > 0.0 => acceleration_m_s2,
         _ => {
@@ -264,12 +314,25 @@ pub fn settle(p: &mut Particles, world: &World, law: &ContactLaw, params: &Settl
                 field: "world.gravity".into(),
                 value: format!("{:?}", world.gravity),
                 allowed: "Gravity::On with a non-zero acceleration".into(),
-                reason: "dry settling needs gravity (a coupled run gets it from the fluid instead)".into(),
+                reason: "dry settling needs gravity (a coupled run gets it from the fluid instead)"
+                    .into(),
             });
         }
     };
-    check_param(params.ke_threshold_j_per_kg > 0.0, "settle.ke_threshold_j_per_kg", params.ke_threshold_j_per_kg, "> 0", "a threshold of zero is never reached")?;
-    check_param(params.check_every_s > 0.0, "settle.check_every_s", params.check_every_s, "> 0", "time must advance between checks")?;
+    check_param(
+        params.ke_threshold_j_per_kg > 0.0,
+        "settle.ke_threshold_j_per_kg",
+        params.ke_threshold_j_per_kg,
+        "> 0",
+        "a threshold of zero is never reached",
+    )?;
+    check_param(
+        params.check_every_s > 0.0,
+        "settle.check_every_s",
+        params.check_every_s,
+        "> 0",
+        "time must advance between checks",
+    )?;
     let mut dem = Dem::new(world.clone(), *law, params.dem)?;
     let dt = match params.dt_s {
         Some(d) => {
@@ -280,7 +343,8 @@ pub fn settle(p: &mut Particles, world: &World, law: &ContactLaw, params: &Settl
     };
     let gh = g.normalize();
     let heights: Vec<f64> = p.position_m.iter().map(|x| -x.dot(&gh)).collect();
-    let span = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max) - heights.iter().copied().fold(f64::INFINITY, f64::min);
+    let span = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - heights.iter().copied().fold(f64::INFINITY, f64::min);
     let t_fall = (2.0 * span.max(0.0) / g.norm()).sqrt();
     let r_max = p.radius_m.iter().copied().fold(0.0, f64::max);
     p.sort_spatially(&world.min_m, 2.0 * r_max);
@@ -297,10 +361,21 @@ pub fn settle(p: &mut Particles, world: &World, law: &ContactLaw, params: &Settl
         let ke = p.kinetic_energy_j() / mass;
         progress(SettleProgress { time_s: t, steps, ke_j_per_kg: ke, contacts: rep.contacts });
         if t >= t_fall && ke < params.ke_threshold_j_per_kg {
-            return Ok(SettleReport { time_s: t, steps, dt_s: dt, ke_j_per_kg: ke, contacts: rep.contacts, max_overlap_ratio: rep.max_overlap_ratio });
+            return Ok(SettleReport {
+                time_s: t,
+                steps,
+                dt_s: dt,
+                ke_j_per_kg: ke,
+                contacts: rep.contacts,
+                max_overlap_ratio: rep.max_overlap_ratio,
+            });
         }
         if t >= params.max_time_s {
-            return Err(DemError::NotSettled { time_s: t, ke_j_per_kg: ke, threshold_j_per_kg: params.ke_threshold_j_per_kg });
+            return Err(DemError::NotSettled {
+                time_s: t,
+                ke_j_per_kg: ke,
+                threshold_j_per_kg: params.ke_threshold_j_per_kg,
+            });
         }
         if since_sort > 0.1 {
             p.sort_spatially(&world.min_m, 2.0 * r_max);
@@ -327,7 +402,9 @@ pub struct BedStats {
 pub fn stats(p: &Particles, world: &World, up: &Vec3) -> Result<BedStats, DemError> {
     let n = p.len().max(1) as f64;
     let mean_height_m = p.position_m.iter().map(|x| x.dot(up)).sum::<f64>() / n;
-    let top_m = (0..p.len()).map(|i| p.position_m[i].dot(up) + p.radius_m[i]).fold(f64::NEG_INFINITY, f64::max);
+    let top_m = (0..p.len())
+        .map(|i| p.position_m[i].dot(up) + p.radius_m[i])
+        .fold(f64::NEG_INFINITY, f64::max);
     let mut tmp = p.clone();
     let mut cells = crate::neighbor::CellList::default();
     cells.rebuild(&mut tmp, world, 1e-9)?;
@@ -347,12 +424,17 @@ pub fn stats(p: &Particles, world: &World, up: &Vec3) -> Result<BedStats, DemErr
 pub fn save(p: &Particles, path: &Path) -> Result<(), DemError> {
     let err = |reason: String| DemError::BedFile { path: path.display().to_string(), reason };
     let mut s = String::new();
-    s.push_str("# dem bed v1: one sphere per line, SI units, orientation quaternion (w, x, y, z)\n");
+    s.push_str(
+        "# dem bed v1: one sphere per line, SI units, orientation quaternion (w, x, y, z)\n",
+    );
     s.push_str(HEADER);
     s.push('\n');
     for i in 0..p.len() {
         if !p.shape[i].is_ball() {
-            return Err(err(format!("particle {} is not a ball; bed files store balls only", p.id[i])));
+            return Err(err(format!(
+                "particle {} is not a ball; bed files store balls only",
+                p.id[i]
+            )));
         }
         let vol = 4.0 / 3.0 * std::f64::consts::PI * p.radius_m[i].powi(3);
         let (x, v, w) = (p.position_m[i], p.velocity_m_s[i], p.omega_rad_s[i]);
@@ -360,7 +442,23 @@ pub fn save(p: &Particles, path: &Path) -> Result<(), DemError> {
         let _ = writeln!(
             s,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            p.id[i], p.class[i], p.radius_m[i], p.mass_kg[i] / vol, x.x, x.y, x.z, v.x, v.y, v.z, w.x, w.y, w.z, q.w, q.i, q.j, q.k
+            p.id[i],
+            p.class[i],
+            p.radius_m[i],
+            p.mass_kg[i] / vol,
+            x.x,
+            x.y,
+            x.z,
+            v.x,
+            v.y,
+            v.z,
+            w.x,
+            w.y,
+            w.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k
         );
     }
     std::fs::write(path, s).map_err(|e| err(format!("cannot write: {e}")))
@@ -380,32 +478,51 @@ pub fn load(path: &Path) -> Result<Particles, DemError> {
         }
         if !header_seen {
             if line != HEADER {
-                return Err(err(format!("line {}: expected the header '{HEADER}', found '{line}'", ln + 1)));
+                return Err(err(format!(
+                    "line {}: expected the header '{HEADER}', found '{line}'",
+                    ln + 1
+                )));
             }
             header_seen = true;
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 17 {
-            return Err(err(format!("line {}: expected 17 comma-separated fields, found {}", ln + 1, f.len())));
+            return Err(err(format!(
+                "line {}: expected 17 comma-separated fields, found {}",
+                ln + 1,
+                f.len()
+            )));
         }
         let num = |k: usize| -> Result<f64, DemError> {
-            f[k].trim().parse::<f64>().map_err(|e| err(format!("line {}: field {} ('{}'): {e}", ln + 1, k + 1, f[k])))
+            f[k].trim()
+                .parse::<f64>()
+                .map_err(|e| err(format!("line {}: field {} ('{}'): {e}", ln + 1, k + 1, f[k])))
         };
-        let id: u64 = f[0].trim().parse().map_err(|e| err(format!("line {}: id '{}': {e}", ln + 1, f[0])))?;
-        let class: u16 = f[1].trim().parse().map_err(|e| err(format!("line {}: class '{}': {e}", ln + 1, f[1])))?;
+        let id: u64 =
+            f[0].trim().parse().map_err(|e| err(format!("line {}: id '{}': {e}", ln + 1, f[0])))?;
+        let class: u16 = f[1]
+            .trim()
+            .parse()
+            .map_err(|e| err(format!("line {}: class '{}': {e}", ln + 1, f[1])))?;
         if !seen.insert(id) {
             return Err(err(format!("line {}: duplicate particle id {id}", ln + 1)));
         }
-        let k = p.push_ball(id, class, Vector3::new(num(4)?, num(5)?, num(6)?), num(2)?, num(3)?).map_err(|e| err(format!("line {}: {e}", ln + 1)))?;
+        let k = p
+            .push_ball(id, class, Vector3::new(num(4)?, num(5)?, num(6)?), num(2)?, num(3)?)
+            .map_err(|e| err(format!("line {}: {e}", ln + 1)))?;
         p.velocity_m_s[k] = Vector3::new(num(7)?, num(8)?, num(9)?);
         p.omega_rad_s[k] = Vector3::new(num(10)?, num(11)?, num(12)?);
         let q = nalgebra::Quaternion::new(num(13)?, num(14)?, num(15)?, num(16)?);
-        if !(q.norm() > 0.0) {
+        if q.norm().is_nan() || q.norm() <= 0.0 {
             return Err(err(format!("line {}: zero orientation quaternion", ln + 1)));
         }
         p.orientation[k] = Quat::from_quaternion(q);
-        for (what, v) in [("position", p.position_m[k]), ("velocity", p.velocity_m_s[k]), ("angular velocity", p.omega_rad_s[k])] {
+        for (what, v) in [
+            ("position", p.position_m[k]),
+            ("velocity", p.velocity_m_s[k]),
+            ("angular velocity", p.omega_rad_s[k]),
+        ] {
             if !v.iter().all(|x| x.is_finite()) {
                 return Err(err(format!("line {}: particle {id} has a non-finite {what}", ln + 1)));
             }
@@ -432,7 +549,12 @@ pub fn load_checked(path: &Path, world: &World, max_overlap_m: f64) -> Result<Pa
         let d = world.min_image(tmp.position_m[b] - tmp.position_m[a], &ext).norm();
         let ov = tmp.radius_m[a] + tmp.radius_m[b] - d;
         if ov > max_overlap_m {
-            return Err(DemError::Overlap { id_a: tmp.id[a], id_b: tmp.id[b], overlap_m: ov, context: format!("loading {}", path.display()) });
+            return Err(DemError::Overlap {
+                id_a: tmp.id[a],
+                id_b: tmp.id[b],
+                overlap_m: ov,
+                context: format!("loading {}", path.display()),
+            });
         }
     }
     Ok(p)

@@ -93,7 +93,12 @@ impl ContactLaw {
     }
 
     /// Linear law from k_n (N/m), restitution e, friction μ and the ratio k_t/k_n.
-    pub fn from_restitution(k_n_n_m: f64, e: f64, mu: f64, kt_over_kn: f64) -> Result<Self, DemError> {
+    pub fn from_restitution(
+        k_n_n_m: f64,
+        e: f64,
+        mu: f64,
+        kt_over_kn: f64,
+    ) -> Result<Self, DemError> {
         let law = Self {
             normal: NormalModel::Hooke { k_n_n_m, k_t_n_m: kt_over_kn * k_n_n_m },
             damping: Damping::Restitution { e },
@@ -108,26 +113,86 @@ impl ContactLaw {
     pub fn validate(&self, name: &str) -> Result<(), DemError> {
         match self.normal {
             NormalModel::Hooke { k_n_n_m, k_t_n_m } => {
-                check_param(k_n_n_m > 0.0 && k_n_n_m.is_finite(), &format!("{name}.k_n_n_m"), k_n_n_m, "> 0", "the normal spring must repel")?;
-                check_param(k_t_n_m >= 0.0 && k_t_n_m.is_finite(), &format!("{name}.k_t_n_m"), k_t_n_m, ">= 0", "a negative tangential spring is unstable")?;
+                check_param(
+                    k_n_n_m > 0.0 && k_n_n_m.is_finite(),
+                    &format!("{name}.k_n_n_m"),
+                    k_n_n_m,
+                    "> 0",
+                    "the normal spring must repel",
+                )?;
+                check_param(
+                    k_t_n_m >= 0.0 && k_t_n_m.is_finite(),
+                    &format!("{name}.k_t_n_m"),
+                    k_t_n_m,
+                    ">= 0",
+                    "a negative tangential spring is unstable",
+                )?;
             }
             NormalModel::Hertz { youngs_modulus_pa, poisson_ratio, reference_speed_m_s } => {
-                check_param(youngs_modulus_pa > 0.0 && youngs_modulus_pa.is_finite(), &format!("{name}.youngs_modulus_pa"), youngs_modulus_pa, "> 0", "the normal spring must repel")?;
-                check_param((-1.0..0.5).contains(&poisson_ratio), &format!("{name}.poisson_ratio"), poisson_ratio, "[-1, 0.5)", "elastic stability")?;
-                check_param(reference_speed_m_s > 0.0, &format!("{name}.reference_speed_m_s"), reference_speed_m_s, "> 0", "the Hertz contact time depends on the impact speed")?;
+                check_param(
+                    youngs_modulus_pa > 0.0 && youngs_modulus_pa.is_finite(),
+                    &format!("{name}.youngs_modulus_pa"),
+                    youngs_modulus_pa,
+                    "> 0",
+                    "the normal spring must repel",
+                )?;
+                check_param(
+                    (-1.0..0.5).contains(&poisson_ratio),
+                    &format!("{name}.poisson_ratio"),
+                    poisson_ratio,
+                    "[-1, 0.5)",
+                    "elastic stability",
+                )?;
+                check_param(
+                    reference_speed_m_s > 0.0,
+                    &format!("{name}.reference_speed_m_s"),
+                    reference_speed_m_s,
+                    "> 0",
+                    "the Hertz contact time depends on the impact speed",
+                )?;
             }
         }
         match self.damping {
             Damping::Absolute { c_n_n_s_m, c_t_n_s_m } => {
-                check_param(c_n_n_s_m >= 0.0 && c_n_n_s_m.is_finite(), &format!("{name}.c_n_n_s_m"), c_n_n_s_m, ">= 0", "negative damping adds energy")?;
-                check_param(c_t_n_s_m >= 0.0 && c_t_n_s_m.is_finite(), &format!("{name}.c_t_n_s_m"), c_t_n_s_m, ">= 0", "negative damping adds energy")?;
+                check_param(
+                    c_n_n_s_m >= 0.0 && c_n_n_s_m.is_finite(),
+                    &format!("{name}.c_n_n_s_m"),
+                    c_n_n_s_m,
+                    ">= 0",
+                    "negative damping adds energy",
+                )?;
+                check_param(
+                    c_t_n_s_m >= 0.0 && c_t_n_s_m.is_finite(),
+                    &format!("{name}.c_t_n_s_m"),
+                    c_t_n_s_m,
+                    ">= 0",
+                    "negative damping adds energy",
+                )?;
             }
             Damping::Restitution { e } => {
-                check_param(e > 0.0 && e <= 1.0, &format!("{name}.e"), e, "(0, 1]", "restitution of a passive contact")?;
+                check_param(
+                    e > 0.0 && e <= 1.0,
+                    &format!("{name}.e"),
+                    e,
+                    "(0, 1]",
+                    "restitution of a passive contact",
+                )?;
             }
         }
-        check_param(self.friction >= 0.0 && self.friction.is_finite(), &format!("{name}.friction"), self.friction, ">= 0", "Coulomb friction coefficient")?;
-        check_param(self.rolling_friction >= 0.0 && self.rolling_friction.is_finite(), &format!("{name}.rolling_friction"), self.rolling_friction, ">= 0", "rolling resistance coefficient")?;
+        check_param(
+            self.friction >= 0.0 && self.friction.is_finite(),
+            &format!("{name}.friction"),
+            self.friction,
+            ">= 0",
+            "Coulomb friction coefficient",
+        )?;
+        check_param(
+            self.rolling_friction >= 0.0 && self.rolling_friction.is_finite(),
+            &format!("{name}.rolling_friction"),
+            self.rolling_friction,
+            ">= 0",
+            "rolling resistance coefficient",
+        )?;
         Ok(())
     }
 
@@ -135,6 +200,15 @@ impl ContactLaw {
     #[inline(always)]
     pub fn is_linear(&self) -> bool {
         matches!(self.normal, NormalModel::Hooke { .. })
+    }
+
+    /// Whether the per-pair coefficients depend on the effective mass or radius.
+    #[inline(always)]
+    pub fn uses_pair_mass(&self) -> bool {
+        !matches!(
+            (self.normal, self.damping),
+            (NormalModel::Hooke { .. }, Damping::Absolute { .. })
+        )
     }
 
     /// Damping ratio ζ = −ln e / √(π² + ln² e) (0 for absolute damping).
@@ -157,7 +231,9 @@ impl ContactLaw {
             }
             NormalModel::Hertz { youngs_modulus_pa, poisson_ratio, reference_speed_m_s } => {
                 let y_eff = youngs_modulus_pa / (2.0 * (1.0 - poisson_ratio * poisson_ratio));
-                2.868 * (m_eff_kg * m_eff_kg / (r_eff_m * y_eff * y_eff * reference_speed_m_s)).powf(0.2)
+                2.868
+                    * (m_eff_kg * m_eff_kg / (r_eff_m * y_eff * y_eff * reference_speed_m_s))
+                        .powf(0.2)
             }
         }
     }
@@ -167,7 +243,9 @@ impl ContactLaw {
     pub fn normal_damping(&self, m_eff_kg: f64, k_n_n_m: f64) -> f64 {
         match self.damping {
             Damping::Absolute { c_n_n_s_m, .. } => c_n_n_s_m,
-            Damping::Restitution { e } => 2.0 * zeta_from_restitution(e) * (m_eff_kg * k_n_n_m).sqrt(),
+            Damping::Restitution { e } => {
+                2.0 * zeta_from_restitution(e) * (m_eff_kg * k_n_n_m).sqrt()
+            }
         }
     }
 
@@ -175,7 +253,13 @@ impl ContactLaw {
     /// `r_min_m` and smallest principal moment `i_min_kg_m2`: Δt = min(t_c, t_t) / C.
     /// The tangential limit uses ω_t² = k_t (1/m*)(1 + m r²/I), the stick oscillation of two
     /// particles coupled by the tangential spring through translation and rotation.
-    pub fn stable_step(&self, m_min_kg: f64, r_min_m: f64, i_min_kg_m2: f64, courant: f64) -> StableStep {
+    pub fn stable_step(
+        &self,
+        m_min_kg: f64,
+        r_min_m: f64,
+        i_min_kg_m2: f64,
+        courant: f64,
+    ) -> StableStep {
         let m_eff = 0.5 * m_min_kg;
         let r_eff = 0.5 * r_min_m;
         let t_c = self.contact_time_s(m_eff, r_eff);
@@ -184,8 +268,11 @@ impl ContactLaw {
             NormalModel::Hertz { youngs_modulus_pa, poisson_ratio, reference_speed_m_s } => {
                 // Stiffness at the peak overlap of the reference impact.
                 let y_eff = youngs_modulus_pa / (2.0 * (1.0 - poisson_ratio * poisson_ratio));
-                let g_eff = youngs_modulus_pa / (4.0 * (2.0 - poisson_ratio) * (1.0 + poisson_ratio));
-                let delta = (15.0 * m_eff * reference_speed_m_s.powi(2) / (16.0 * y_eff * r_eff.sqrt())).powf(0.4);
+                let g_eff =
+                    youngs_modulus_pa / (4.0 * (2.0 - poisson_ratio) * (1.0 + poisson_ratio));
+                let delta = (15.0 * m_eff * reference_speed_m_s.powi(2)
+                    / (16.0 * y_eff * r_eff.sqrt()))
+                .powf(0.4);
                 8.0 * g_eff * (r_eff * delta).sqrt()
             }
         };
@@ -233,7 +320,8 @@ impl ContactLaw {
             }
             NormalModel::Hertz { youngs_modulus_pa, poisson_ratio, .. } => {
                 let y_eff = youngs_modulus_pa / (2.0 * (1.0 - poisson_ratio * poisson_ratio));
-                let g_eff = youngs_modulus_pa / (4.0 * (2.0 - poisson_ratio) * (1.0 + poisson_ratio));
+                let g_eff =
+                    youngs_modulus_pa / (4.0 * (2.0 - poisson_ratio) * (1.0 + poisson_ratio));
                 let a = (r_eff * delta).sqrt();
                 let s_n = 2.0 * y_eff * a;
                 let s_t = 8.0 * g_eff * a;

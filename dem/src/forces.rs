@@ -40,10 +40,24 @@ pub(crate) struct Body<'a> {
 /// t_n + Δt/2]; scaling it by the fraction φ = clamp(½ + δ/(|v_n|Δt), 0, 1) of that interval
 /// spent in contact (linear δ(t)) makes the impulse error second order instead of first.
 #[inline(always)]
-fn cundall_strack(law: &ContactLaw, n: Vec3, delta: f64, vrel: Vec3, m_eff: f64, r_eff: f64, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> (Vec3, f64) {
+fn cundall_strack(
+    law: &ContactLaw,
+    n: Vec3,
+    delta: f64,
+    vrel: Vec3,
+    m_eff: f64,
+    r_eff: f64,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> (Vec3, f64) {
     let c = law.coeffs(delta, m_eff, r_eff);
     let vn = vrel.dot(&n);
-    let (phi, delta_eff) = if num.dt_band > 0.0 && law.is_linear() { onset_weights(delta, vn, num.dt_band) } else { (1.0, delta) };
+    let (phi, delta_eff) = if num.dt_band > 0.0 && law.is_linear() {
+        onset_weights(delta, vn, num.dt_band)
+    } else {
+        (1.0, delta)
+    };
     let fn_mag = c.k_n * delta_eff - c.c_n * vn * phi;
     let vt = vrel - n * vn;
     // Rotate the history into the current tangent plane, keeping its length.
@@ -92,11 +106,7 @@ fn rolling_torque(law: &ContactLaw, wa: &Vec3, wb: &Vec3, r_eff: f64, fn_abs: f6
     }
     let wr = wa - wb;
     let m = wr.norm();
-    if m > 1e-12 {
-        -wr * (law.rolling_friction * r_eff * fn_abs / m)
-    } else {
-        Vec3::zeros()
-    }
+    if m > 1e-12 { -wr * (law.rolling_friction * r_eff * fn_abs / m) } else { Vec3::zeros() }
 }
 
 /// Step-averaged weights of a linear contact whose overlap moves at rate |v_n| across δ = 0
@@ -121,7 +131,15 @@ fn onset_weights(delta: f64, vn: f64, dt: f64) -> (f64, f64) {
 /// Force of a pair just outside contact (gap < |v_n|Δt/2), the other half of the onset/release
 /// quadrature (see `onset_weights`). `n` from first to second, `vn` normal relative velocity.
 #[inline(always)]
-fn release_band(law: &ContactLaw, n: Vec3, gap: f64, vn: f64, m_eff: f64, r_eff: f64, dt_band: f64) -> Option<Vec3> {
+fn release_band(
+    law: &ContactLaw,
+    n: Vec3,
+    gap: f64,
+    vn: f64,
+    m_eff: f64,
+    r_eff: f64,
+    dt_band: f64,
+) -> Option<Vec3> {
     if dt_band <= 0.0 || !law.is_linear() || gap >= 0.5 * vn.abs() * dt_band {
         return None;
     }
@@ -132,7 +150,15 @@ fn release_band(law: &ContactLaw, n: Vec3, gap: f64, vn: f64, m_eff: f64, r_eff:
 
 /// Ball–ball contact; `d` = x_b − x_a (minimum image).
 #[inline(always)]
-pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
+pub(crate) fn ball_ball(
+    law: &ContactLaw,
+    d: Vec3,
+    a: &Body,
+    b: &Body,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> PairForce {
     let rs = a.r + b.r;
     let r2 = d.norm_squared();
     if r2 >= rs * rs {
@@ -142,7 +168,8 @@ pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut 
             let n = d / dist;
             let vn = (b.v - a.v).dot(&n);
             let m_eff = a.m * b.m / (a.m + b.m);
-            if let Some(f) = release_band(law, n, dist - rs, vn, m_eff, a.r * b.r / rs, num.dt_band) {
+            if let Some(f) = release_band(law, n, dist - rs, vn, m_eff, a.r * b.r / rs, num.dt_band)
+            {
                 return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
             }
         }
@@ -164,7 +191,21 @@ pub(crate) fn ball_ball(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut 
 
 /// Ball–ball fast path straight from the arrays (no `Body` copies); `d` = x_b − x_a.
 #[inline(always)]
-pub(crate) fn ball_pair(law: &ContactLaw, d: Vec3, va: &Vec3, vb: &Vec3, wa: &Vec3, wb: &Vec3, ra: f64, rb: f64, ma: f64, mb: f64, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
+pub(crate) fn ball_pair(
+    law: &ContactLaw,
+    d: Vec3,
+    va: &Vec3,
+    vb: &Vec3,
+    wa: &Vec3,
+    wb: &Vec3,
+    ra: f64,
+    rb: f64,
+    ma: f64,
+    mb: f64,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> PairForce {
     let rs = ra + rb;
     let r2 = d.norm_squared();
     if r2 >= rs * rs {
@@ -178,7 +219,15 @@ pub(crate) fn ball_pair(law: &ContactLaw, d: Vec3, va: &Vec3, vb: &Vec3, wa: &Ve
                 let dist = r2.sqrt();
                 let n = d / dist;
                 let vn = dv.dot(&n);
-                if let Some(f) = release_band(law, n, dist - rs, vn, ma * mb / (ma + mb), ra * rb / rs, num.dt_band) {
+                if let Some(f) = release_band(
+                    law,
+                    n,
+                    dist - rs,
+                    vn,
+                    ma * mb / (ma + mb),
+                    ra * rb / rs,
+                    num.dt_band,
+                ) {
                     *xi = Vec3::zeros();
                     return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
                 }
@@ -188,21 +237,66 @@ pub(crate) fn ball_pair(law: &ContactLaw, d: Vec3, va: &Vec3, vb: &Vec3, wa: &Ve
         return PairForce::default();
     }
     let dist = r2.sqrt();
-    let n = d / dist;
+    let n = d * (1.0 / dist);
     let delta = rs - dist;
     let la = ra - 0.5 * delta;
     let lb = rb - 0.5 * delta;
     let vrel = (vb - va) - (wb * lb + wa * la).cross(&n);
-    let m_eff = ma * mb / (ma + mb);
-    let r_eff = ra * rb / rs;
+    // Effective mass and radius only where the law uses them (divisions are not free).
+    let (m_eff, r_eff) =
+        if law.uses_pair_mass() { (ma * mb / (ma + mb), ra * rb / rs) } else { (1.0, 1.0) };
     let (f, fn_abs) = cundall_strack(law, n, delta, vrel, m_eff, r_eff, xi, dt_hist, num);
     let nf = n.cross(&f);
-    let tr = rolling_torque(law, wa, wb, r_eff, fn_abs);
-    PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr }
+    if law.rolling_friction > 0.0 {
+        let tr = rolling_torque(law, wa, wb, ra * rb / rs, fn_abs);
+        return PairForce { f, ta: -nf * la + tr, tb: -nf * lb - tr };
+    }
+    PairForce { f, ta: -nf * la, tb: -nf * lb }
+}
+
+/// Ball on a plane wall, straight from the arrays; returns (force, torque) on the ball.
+#[inline(always)]
+pub(crate) fn ball_wall(
+    law: &ContactLaw,
+    p0: &Vec3,
+    nw: &Vec3,
+    x: &Vec3,
+    v: &Vec3,
+    w: &Vec3,
+    r: f64,
+    m: f64,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> (Vec3, Vec3) {
+    let s = (x - p0).dot(nw);
+    if s >= r {
+        *xi = Vec3::zeros();
+        if num.dt_band > 0.0
+            && s - r < 0.5 * v.dot(nw).abs() * num.dt_band
+            && let Some(f) = release_band(law, *nw, s - r, v.dot(nw), m, r, num.dt_band)
+        {
+            return (f, Vec3::zeros());
+        }
+        return (Vec3::zeros(), Vec3::zeros());
+    }
+    let delta = r - s;
+    let lever = -nw * (r - 0.5 * delta);
+    let vrel = v + w.cross(&lever);
+    let (f, _) = cundall_strack(law, *nw, delta, vrel, m, r, xi, dt_hist, num);
+    (f, lever.cross(&f))
 }
 
 /// Contact of two bodies of which at least one is convex (parry3d query); `d` = x_b − x_a.
-pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> PairForce {
+pub(crate) fn convex_pair(
+    law: &ContactLaw,
+    d: Vec3,
+    a: &Body,
+    b: &Body,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> PairForce {
     let rs = a.r + b.r;
     if d.norm_squared() >= rs * rs {
         *xi = Vec3::zeros();
@@ -237,14 +331,24 @@ pub(crate) fn convex_pair(law: &ContactLaw, d: Vec3, a: &Body, b: &Body, xi: &mu
 /// Force and torque on a body from a plane wall (point `p0`, inward unit normal `nw`).
 /// Convex bodies touch at their deepest vertex.
 #[inline(always)]
-pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: Option<&[Vec3]>, xi: &mut Vec3, dt_hist: f64, num: Numerics) -> (Vec3, Vec3) {
+pub(crate) fn wall(
+    law: &ContactLaw,
+    p0: &Vec3,
+    nw: &Vec3,
+    a: &Body,
+    vertices: Option<&[Vec3]>,
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> (Vec3, Vec3) {
     let s = (a.x - p0).dot(nw);
     if s >= a.r {
         *xi = Vec3::zeros();
-        if vertices.is_none() && num.dt_band > 0.0 {
-            if let Some(f) = release_band(law, *nw, s - a.r, a.v.dot(nw), a.m, a.r, num.dt_band) {
-                return (f, Vec3::zeros());
-            }
+        if vertices.is_none()
+            && num.dt_band > 0.0
+            && let Some(f) = release_band(law, *nw, s - a.r, a.v.dot(nw), a.m, a.r, num.dt_band)
+        {
+            return (f, Vec3::zeros());
         }
         return (Vec3::zeros(), Vec3::zeros());
     }
@@ -253,24 +357,7 @@ pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: O
             let delta = a.r - s;
             (delta, -nw * (a.r - 0.5 * delta))
         }
-        Some(vs) => {
-            let mut best = f64::INFINITY;
-            let mut arm = Vec3::zeros();
-            for v in vs {
-                let w = a.q * v;
-                let h = s + w.dot(nw);
-                if h < best {
-                    best = h;
-                    arm = w;
-                }
-            }
-            if best >= 0.0 {
-                *xi = Vec3::zeros();
-                return (Vec3::zeros(), Vec3::zeros());
-            }
-            let delta = -best;
-            (delta, arm + nw * (0.5 * delta))
-        }
+        Some(vs) => return convex_wall(law, nw, s, a, vs, xi, dt_hist, num),
     };
     // The wall is the first body (static, infinite mass); the particle is the second, so the
     // normal from wall to particle is +nw.
@@ -278,4 +365,64 @@ pub(crate) fn wall(law: &ContactLaw, p0: &Vec3, nw: &Vec3, a: &Body, vertices: O
     let (f, _) = cundall_strack(law, *nw, delta, vrel, a.m, a.r, xi, dt_hist, num);
     let t = lever.cross(&f);
     (f, t)
+}
+
+/// Convex body on a plane: every vertex below the plane is a normal spring–dashpot (so a face
+/// resting on the wall is supported at its corners); one tangential Cundall–Strack spring acts at
+/// the overlap-weighted centroid of those vertices, limited by μ times their summed normal force.
+fn convex_wall(
+    law: &ContactLaw,
+    nw: &Vec3,
+    s: f64,
+    a: &Body,
+    vs: &[Vec3],
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> (Vec3, Vec3) {
+    let mut f = Vec3::zeros();
+    let mut t = Vec3::zeros();
+    let mut fn_sum = 0.0;
+    let mut centroid = Vec3::zeros();
+    let mut wsum = 0.0;
+    for v in vs {
+        let arm = a.q * v;
+        let h = s + arm.dot(nw);
+        if h >= 0.0 {
+            continue;
+        }
+        let delta = -h;
+        let lever = arm + nw * (0.5 * delta);
+        let c = law.coeffs(delta, a.m, a.r);
+        let vn = (a.v + a.w.cross(&lever)).dot(nw);
+        let fn_mag = c.k_n * delta - c.c_n * vn;
+        let fv = nw * fn_mag;
+        f += fv;
+        t += lever.cross(&fv);
+        fn_sum += fn_mag;
+        centroid += lever * delta;
+        wsum += delta;
+    }
+    if wsum <= 0.0 {
+        *xi = Vec3::zeros();
+        return (Vec3::zeros(), Vec3::zeros());
+    }
+    let lever = centroid / wsum;
+    let vrel = a.v + a.w.cross(&lever);
+    let vn = vrel.dot(nw);
+    let vt = vrel - nw * vn;
+    let c = law.coeffs(wsum, a.m, a.r);
+    let mut x = *xi - nw * xi.dot(nw);
+    x += vt * dt_hist;
+    let limit = law.friction * fn_sum.abs();
+    let mut ft = -x * c.k_t - vt * c.c_t;
+    let ft2 = ft.norm_squared();
+    if ft2 > limit * limit {
+        let sc = limit / ft2.sqrt();
+        ft *= sc;
+        x = if c.k_t > 0.0 { -(ft + vt * c.c_t) / c.k_t } else { Vec3::zeros() };
+    }
+    let _ = num;
+    *xi = x;
+    (f + ft, t + lever.cross(&ft))
 }

@@ -26,11 +26,17 @@
 //! ContactLaw::default()   // the LIGGGHTS peer law of peers/liggghts/
 //!
 //! // Solver (scratch only):
+//! DemParams { skin_m: Option<f64>, courant: f64 (30), second_order_damping: bool (true),
+//!             coulomb_spring_only: bool (false) }                    // Default
 //! Dem::new(world: World, law: ContactLaw, params: DemParams) -> Result<Dem, DemError>
 //! Dem::stable_step(&self, &Particles) -> StableStep { contact_time_s, tangential_time_s, dt_s }
 //! Dem::sub_steps_for(&self, &Particles, dt_total_s: f64) -> usize   // ceil(dt / dt_stable)
 //! Dem::advance(&mut self, &mut Particles, ext_force_n: &[Vec3], ext_torque_n_m: &[Vec3],
 //!              dt_total_s: f64, n_sub: usize) -> Result<AdvanceReport, DemError>  // empty slice = no load
+//!
+//! Dem::elastic_energy_j(&self, &Particles) -> f64;  Dem::max_penetration_m(&self, &Particles) -> f64
+//! Particles::retain(&mut self, keep: impl Fn(usize) -> bool) -> Vec<u64>   // removed ids
+//! Particles::sort_spatially(&mut self, min_m: &Vec3, cell_m: f64)        // ids unchanged
 //!
 //! // Beds (dem::bed):
 //! SizeClass { diameter_m, count, density_kg_m3 }
@@ -52,7 +58,12 @@
 //! (cell-list build, skin, rebuild when a particle moved more than skin/2) with tangential
 //! history merged across rebuilds. Pair forces are computed once per pair into a buffer and
 //! gathered per particle in a fixed order, so results are bitwise identical for any number of
-//! rayon threads.
+//! rayon threads. By default the dashpot sees a predicted full-step velocity and the jump of
+//! a linear contact at δ = 0 is weighted by the fraction of the step in contact (second-order
+//! restitution, third-order energy error per contact event); `DemParams { second_order_damping:
+//! false, coulomb_spring_only: true, .. }` reproduces LIGGGHTS' discrete model. Convex shapes:
+//! parry3d contact query between particles (one contact point), every penetrating vertex a
+//! spring on walls. The LIGGGHTS peer (inputs, runner, dump reader) is [`liggghts`].
 
 pub mod bed;
 pub mod contact;

@@ -54,9 +54,12 @@ pub fn find_binary() -> Result<PathBuf, DemError> {
 /// --allow-run-as-root -np procs`); returns every loop-time line and the standard output.
 pub fn run(input: &str, workdir: &Path, procs: usize) -> Result<(Vec<LoopTime>, String), DemError> {
     let bin = find_binary()?;
-    std::fs::create_dir_all(workdir).map_err(|e| DemError::Peer { reason: format!("cannot create {}: {e}", workdir.display()) })?;
+    std::fs::create_dir_all(workdir).map_err(|e| DemError::Peer {
+        reason: format!("cannot create {}: {e}", workdir.display()),
+    })?;
     let file = workdir.join("in.generated");
-    std::fs::write(&file, input).map_err(|e| DemError::Peer { reason: format!("cannot write {}: {e}", file.display()) })?;
+    std::fs::write(&file, input)
+        .map_err(|e| DemError::Peer { reason: format!("cannot write {}: {e}", file.display()) })?;
     let mut cmd = if procs > 1 {
         let mut c = Command::new("mpirun");
         c.args(["--allow-run-as-root", "-np", &procs.to_string()]).arg(&bin);
@@ -66,7 +69,10 @@ pub fn run(input: &str, workdir: &Path, procs: usize) -> Result<(Vec<LoopTime>, 
     };
     cmd.args(["-in", "in.generated", "-echo", "none", "-log", "none"]).current_dir(workdir);
     let out = cmd.output().map_err(|e| DemError::Peer {
-        reason: format!("cannot start {} ({e}); {INSTALL_HINT}", if procs > 1 { "mpirun" } else { "liggghts" }),
+        reason: format!(
+            "cannot start {} ({e}); {INSTALL_HINT}",
+            if procs > 1 { "mpirun" } else { "liggghts" }
+        ),
     })?;
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     if !out.status.success() || stdout.contains("ERROR") {
@@ -89,10 +95,14 @@ pub fn parse_loop_times(stdout: &str) -> Vec<LoopTime> {
     let mut v = Vec::new();
     for line in stdout.lines() {
         let w: Vec<&str> = line.split_whitespace().collect();
-        if w.len() >= 11 && w[0] == "Loop" && w[1] == "time" && w[2] == "of" {
-            if let (Ok(t), Ok(p), Ok(s), Ok(n)) = (w[3].parse(), w[5].parse(), w[8].parse(), w[11].parse()) {
-                v.push(LoopTime { time_s: t, procs: p, steps: s, atoms: n });
-            }
+        if w.len() >= 12
+            && w[0] == "Loop"
+            && w[1] == "time"
+            && w[2] == "of"
+            && let (Ok(t), Ok(p), Ok(s), Ok(n)) =
+                (w[3].parse(), w[5].parse(), w[8].parse(), w[11].parse())
+        {
+            v.push(LoopTime { time_s: t, procs: p, steps: s, atoms: n });
         }
     }
     v
@@ -102,17 +112,39 @@ pub fn parse_loop_times(stdout: &str) -> Vec<LoopTime> {
 fn replace_line(input: &str, prefix: &str, new: &str) -> Result<String, DemError> {
     let hits = input.lines().filter(|l| l.starts_with(prefix)).count();
     if hits != 1 {
-        return Err(DemError::Peer { reason: format!("expected one line starting with '{prefix}' in the peer input, found {hits}") });
+        return Err(DemError::Peer {
+            reason: format!(
+                "expected one line starting with '{prefix}' in the peer input, found {hits}"
+            ),
+        });
     }
-    Ok(input.lines().map(|l| if l.starts_with(prefix) { new.to_string() } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n")
+    Ok(input
+        .lines()
+        .map(|l| if l.starts_with(prefix) { new.to_string() } else { l.to_string() })
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n")
 }
 
 /// The lattice-drop input with a horizontal box of `box_xy_m` (0.1 = the original) and the two
 /// runs of `settle_steps` and `timed_steps`; appends a full-precision dump of the final
 /// positions to `dump_file` (relative to the working directory).
-pub fn lattice_drop_input(box_xy_m: f64, settle_steps: u64, timed_steps: u64, dump_file: &str) -> Result<String, DemError> {
-    let mut s = replace_line(IN_LATTICE_DROP, "region reg block", &format!("region reg block 0 {box_xy_m} 0 {box_xy_m} 0 0.12 units box"))?;
-    s = replace_line(&s, "region fill block", &format!("region fill block 0 {box_xy_m} 0 {box_xy_m} 0.001 0.1 units box"))?;
+pub fn lattice_drop_input(
+    box_xy_m: f64,
+    settle_steps: u64,
+    timed_steps: u64,
+    dump_file: &str,
+) -> Result<String, DemError> {
+    let mut s = replace_line(
+        IN_LATTICE_DROP,
+        "region reg block",
+        &format!("region reg block 0 {box_xy_m} 0 {box_xy_m} 0 0.12 units box"),
+    )?;
+    s = replace_line(
+        &s,
+        "region fill block",
+        &format!("region fill block 0 {box_xy_m} 0 {box_xy_m} 0.001 0.1 units box"),
+    )?;
     s = replace_line(&s, "run 30000", &format!("run {settle_steps}"))?;
     s = replace_line(&s, "run 10000", &format!("run {timed_steps}"))?;
     s.push_str(&final_dump(dump_file));
@@ -120,7 +152,9 @@ pub fn lattice_drop_input(box_xy_m: f64, settle_steps: u64, timed_steps: u64, du
 }
 
 fn final_dump(dump_file: &str) -> String {
-    format!("dump dfinal all custom 1 {dump_file} id type x y z radius vx vy vz\ndump_modify dfinal format \"%d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g\"\nrun 0\n")
+    format!(
+        "dump dfinal all custom 1 {dump_file} id type x y z radius vx vy vz\ndump_modify dfinal format \"%d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g\"\nrun 0\n"
+    )
 }
 
 /// The lattice points of `in.lattice_drop` for a horizontal box `box_xy_m`, in LIGGGHTS axes:
@@ -155,8 +189,7 @@ pub fn lattice_points(box_xy_m: f64) -> Vec<Vec3> {
 }
 
 /// The seed-bed physics of `in.seed_bed` applied to an existing bed read from the LIGGGHTS data
-/// file `data_file` (see [`write_data`]), timed over `timed_steps` steps in a box of
-/// `box_x_m` × `box_y_m` × `box_z_m` (LIGGGHTS axes, z vertical).
+/// file `data_file` (see [`write_data`], which also sets the box), timed over `timed_steps`.
 pub fn seed_bed_timing_input(data_file: &str, timed_steps: u64) -> Result<String, DemError> {
     let mut out = Vec::new();
     for l in IN_SEED_BED.lines() {
@@ -186,16 +219,31 @@ pub fn write_data(p: &Particles, min_m: &Vec3, max_m: &Vec3, path: &Path) -> Res
     let mut s = String::new();
     let _ = writeln!(s, "LIGGGHTS data file written by dem::liggghts::write_data\n");
     let _ = writeln!(s, "{} atoms\n{} atom types\n", p.len(), n_types.max(3));
-    let _ = writeln!(s, "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n", min_m.x, max_m.x, min_m.z, max_m.z, min_m.y, max_m.y);
+    let _ = writeln!(
+        s,
+        "{} {} xlo xhi\n{} {} ylo yhi\n{} {} zlo zhi\n",
+        min_m.x, max_m.x, min_m.z, max_m.z, min_m.y, max_m.y
+    );
     let _ = writeln!(s, "Atoms\n");
     for i in 0..p.len() {
         let x = p.position_m[i];
         let d = 2.0 * p.radius_m[i];
         let rho = p.mass_kg[i] / (std::f64::consts::PI / 6.0 * d * d * d);
         // atom-ID atom-type diameter density x y z
-        let _ = writeln!(s, "{} {} {} {} {} {} {}", p.id[i] + 1, p.class[i] as usize + 1, d, rho, x.x, x.z, x.y);
+        let _ = writeln!(
+            s,
+            "{} {} {} {} {} {} {}",
+            p.id[i] + 1,
+            p.class[i] as usize + 1,
+            d,
+            rho,
+            x.x,
+            x.z,
+            x.y
+        );
     }
-    std::fs::write(path, s).map_err(|e| DemError::Peer { reason: format!("cannot write {}: {e}", path.display()) })
+    std::fs::write(path, s)
+        .map_err(|e| DemError::Peer { reason: format!("cannot write {}: {e}", path.display()) })
 }
 
 /// One atom of a dump: id, type, position (LIGGGHTS axes), radius, velocity.
@@ -215,16 +263,23 @@ pub struct DumpAtom {
 
 /// Reads the last snapshot of a `dump custom ... id type x y z radius vx vy vz` file.
 pub fn read_dump(path: &Path) -> Result<Vec<DumpAtom>, DemError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DemError::Peer { reason: format!("cannot read dump {}: {e}", path.display()) })?;
-    let start = text.rfind("ITEM: ATOMS").ok_or_else(|| DemError::Peer { reason: format!("{}: no ITEM: ATOMS section", path.display()) })?;
+    let text = std::fs::read_to_string(path).map_err(|e| DemError::Peer {
+        reason: format!("cannot read dump {}: {e}", path.display()),
+    })?;
+    let start = text.rfind("ITEM: ATOMS").ok_or_else(|| DemError::Peer {
+        reason: format!("{}: no ITEM: ATOMS section", path.display()),
+    })?;
     let mut atoms = Vec::new();
     for (k, line) in text[start..].lines().skip(1).enumerate() {
         let w: Vec<&str> = line.split_whitespace().collect();
         if w.len() < 9 {
             continue;
         }
-        let bad = |what: &str| DemError::Peer { reason: format!("{} line {} of the last snapshot: bad {what}", path.display(), k + 1) };
-        let f = |i: usize| -> Result<f64, DemError> { w[i].parse::<f64>().map_err(|_| bad("number")) };
+        let bad = |what: &str| DemError::Peer {
+            reason: format!("{} line {} of the last snapshot: bad {what}", path.display(), k + 1),
+        };
+        let f =
+            |i: usize| -> Result<f64, DemError> { w[i].parse::<f64>().map_err(|_| bad("number")) };
         atoms.push(DumpAtom {
             id: w[0].parse().map_err(|_| bad("id"))?,
             kind: w[1].parse().map_err(|_| bad("type"))?,
@@ -246,7 +301,13 @@ pub fn to_project_axes(v: &Vec3) -> Vec3 {
 pub fn dump_to_particles(atoms: &[DumpAtom], density_kg_m3: f64) -> Result<Particles, DemError> {
     let mut p = Particles::new();
     for a in atoms {
-        let k = p.push_ball(a.id.saturating_sub(1), a.kind.saturating_sub(1) as u16, to_project_axes(&a.x_m), a.radius_m, density_kg_m3)?;
+        let k = p.push_ball(
+            a.id.saturating_sub(1),
+            a.kind.saturating_sub(1) as u16,
+            to_project_axes(&a.x_m),
+            a.radius_m,
+            density_kg_m3,
+        )?;
         p.velocity_m_s[k] = to_project_axes(&a.v_m_s);
     }
     Ok(p)

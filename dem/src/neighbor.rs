@@ -111,7 +111,8 @@ impl ContactState {
         let nw = self.n_walls;
         if self.wall_xi.len() == n * nw {
             let old = std::mem::take(&mut self.wall_xi);
-            self.wall_xi = order.iter().flat_map(|&o| old[o * nw..(o + 1) * nw].iter().copied()).collect();
+            self.wall_xi =
+                order.iter().flat_map(|&o| old[o * nw..(o + 1) * nw].iter().copied()).collect();
         }
         let perm = |v: &mut Vec<Vec3>| {
             if v.len() == n {
@@ -152,7 +153,12 @@ struct Grid {
 
 impl CellList {
     /// Rebuilds the Verlet list of `p` with skin `skin_m`, merging the old history.
-    pub fn rebuild(&mut self, p: &mut Particles, world: &World, skin_m: f64) -> Result<(), DemError> {
+    pub fn rebuild(
+        &mut self,
+        p: &mut Particles,
+        world: &World,
+        skin_m: f64,
+    ) -> Result<(), DemError> {
         let n = p.len();
         let nw = world.walls.len();
         let ext = world.extent_m();
@@ -282,7 +288,11 @@ impl CellList {
                 while o < old.len() && old[o][1] < j {
                     o += 1;
                 }
-                let x = if o < old.len() && old[o][1] == j { cs.xi_old[old_base + o] } else { Vec3::zeros() };
+                let x = if o < old.len() && old[o][1] == j {
+                    cs.xi_old[old_base + o]
+                } else {
+                    Vec3::zeros()
+                };
                 cs.pairs.push([i as u32, j]);
                 cs.xi.push(x);
             }
@@ -373,7 +383,8 @@ pub(crate) fn check_domain(p: &Particles, world: &World) -> Result<(), DemError>
     for i in 0..p.len() {
         let x = p.position_m[i];
         for a in 0..3 {
-            let out = !x[a].is_finite() || (!world.periodic[a] && (x[a] < world.min_m[a] || x[a] > world.max_m[a]));
+            let out = !x[a].is_finite()
+                || (!world.periodic[a] && (x[a] < world.min_m[a] || x[a] > world.max_m[a]));
             if out {
                 return Err(DemError::OutsideDomain {
                     id: p.id[i],

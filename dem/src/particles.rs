@@ -61,9 +61,28 @@ impl Particles {
     }
 
     /// Adds a solid sphere at rest; returns its slot.
-    pub fn push_ball(&mut self, id: u64, class: u16, position_m: Vec3, radius_m: f64, density_kg_m3: f64) -> Result<usize, DemError> {
-        crate::error::check_param(radius_m > 0.0 && radius_m.is_finite(), &format!("particle {id} radius_m"), radius_m, "> 0", "a sphere needs a size")?;
-        crate::error::check_param(density_kg_m3 > 0.0 && density_kg_m3.is_finite(), &format!("particle {id} density_kg_m3"), density_kg_m3, "> 0", "a particle needs mass")?;
+    pub fn push_ball(
+        &mut self,
+        id: u64,
+        class: u16,
+        position_m: Vec3,
+        radius_m: f64,
+        density_kg_m3: f64,
+    ) -> Result<usize, DemError> {
+        crate::error::check_param(
+            radius_m > 0.0 && radius_m.is_finite(),
+            &format!("particle {id} radius_m"),
+            radius_m,
+            "> 0",
+            "a sphere needs a size",
+        )?;
+        crate::error::check_param(
+            density_kg_m3 > 0.0 && density_kg_m3.is_finite(),
+            &format!("particle {id} density_kg_m3"),
+            density_kg_m3,
+            "> 0",
+            "a particle needs mass",
+        )?;
         let m = density_kg_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3);
         let i = 0.4 * m * radius_m * radius_m;
         self.push_raw(id, class, ShapeHandle::BALL, position_m, radius_m, m, Vec3::repeat(i));
@@ -71,11 +90,25 @@ impl Particles {
     }
 
     /// Adds a convex particle at rest with the given orientation; returns its slot.
-    pub fn push_convex(&mut self, id: u64, class: u16, shape: ShapeHandle, position_m: Vec3, orientation: Quat, density_kg_m3: f64) -> Result<usize, DemError> {
+    pub fn push_convex(
+        &mut self,
+        id: u64,
+        class: u16,
+        shape: ShapeHandle,
+        position_m: Vec3,
+        orientation: Quat,
+        density_kg_m3: f64,
+    ) -> Result<usize, DemError> {
         let s: &ConvexShape = self.shapes.get(shape).ok_or_else(|| DemError::Shape {
             reason: format!("particle {id}: shape handle {} is not in the shape table", shape.0),
         })?;
-        crate::error::check_param(density_kg_m3 > 0.0 && density_kg_m3.is_finite(), &format!("particle {id} density_kg_m3"), density_kg_m3, "> 0", "a particle needs mass")?;
+        crate::error::check_param(
+            density_kg_m3 > 0.0 && density_kg_m3.is_finite(),
+            &format!("particle {id} density_kg_m3"),
+            density_kg_m3,
+            "> 0",
+            "a particle needs mass",
+        )?;
         let m = density_kg_m3 * s.volume_m3;
         let inertia = s.unit_inertia_m5 * density_kg_m3;
         let r = s.bounding_radius_m;
@@ -85,7 +118,16 @@ impl Particles {
         Ok(k)
     }
 
-    fn push_raw(&mut self, id: u64, class: u16, shape: ShapeHandle, x: Vec3, r: f64, m: f64, inertia: Vec3) {
+    fn push_raw(
+        &mut self,
+        id: u64,
+        class: u16,
+        shape: ShapeHandle,
+        x: Vec3,
+        r: f64,
+        m: f64,
+        inertia: Vec3,
+    ) {
         self.id.push(id);
         self.class.push(class);
         self.shape.push(shape);
@@ -129,7 +171,8 @@ impl Particles {
     /// history is reset (the neighbour list is rebuilt on the next step).
     pub fn retain(&mut self, keep: impl Fn(usize) -> bool) -> Vec<u64> {
         let keep_v: Vec<bool> = (0..self.len()).map(&keep).collect();
-        let removed: Vec<u64> = (0..self.len()).filter(|&i| !keep_v[i]).map(|i| self.id[i]).collect();
+        let removed: Vec<u64> =
+            (0..self.len()).filter(|&i| !keep_v[i]).map(|i| self.id[i]).collect();
         if removed.is_empty() {
             return removed;
         }

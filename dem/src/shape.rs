@@ -53,7 +53,7 @@ impl std::fmt::Debug for ConvexShape {
 impl ConvexShape {
     /// A box with the given half extents, m.
     pub fn cuboid(half_extents_m: Vector3<f64>) -> Result<Self, DemError> {
-        if !(half_extents_m.min() > 0.0) || !half_extents_m.iter().all(|h| h.is_finite()) {
+        if half_extents_m.iter().any(|h| h.is_nan() || *h <= 0.0 || !h.is_finite()) {
             return Err(DemError::Shape {
                 reason: format!(
                     "cuboid half extents must be positive and finite, got {half_extents_m:?}"
@@ -96,8 +96,8 @@ impl ConvexShape {
         let local: Vec<Vector3<f64>> =
             hull.points().iter().map(|p| frame.inverse() * (from_glam(*p) - com)).collect();
         let glam_pts: Vec<_> = local.iter().map(to_glam).collect();
-        let hull2 = ConvexPolyhedron::from_convex_hull(&glam_pts).ok_or_else(|| DemError::Shape {
-            reason: "the recentred convex hull is degenerate".to_string(),
+        let hull2 = ConvexPolyhedron::from_convex_hull(&glam_pts).ok_or_else(|| {
+            DemError::Shape { reason: "the recentred convex hull is degenerate".to_string() }
         })?;
         let mp2 = hull2.mass_properties(1.0);
         let volume_m3 = 1.0 / mp2.inv_mass;

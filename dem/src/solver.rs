@@ -73,9 +73,21 @@ impl Dem {
         law.validate("law")?;
         let wall_law = world.wall_law.unwrap_or(law);
         wall_law.validate("world.wall_law")?;
-        check_param(params.courant >= 1.0 && params.courant.is_finite(), "params.courant", params.courant, ">= 1", "the sub-step must resolve the contact time")?;
+        check_param(
+            params.courant >= 1.0 && params.courant.is_finite(),
+            "params.courant",
+            params.courant,
+            ">= 1",
+            "the sub-step must resolve the contact time",
+        )?;
         if let Some(s) = params.skin_m {
-            check_param(s > 0.0 && s.is_finite(), "params.skin_m", s, "> 0", "a Verlet list needs a positive skin")?;
+            check_param(
+                s > 0.0 && s.is_finite(),
+                "params.skin_m",
+                s,
+                "> 0",
+                "a Verlet list needs a positive skin",
+            )?;
         }
         Ok(Self { world, law, wall_law, params, cells: CellList::default() })
     }
@@ -103,7 +115,8 @@ impl Dem {
         let a = self.law.stable_step(m_min, r_min, i_min, self.params.courant);
         // A wall contact has m* = m (twice the pair value): its contact time is longer, but
         // its law may be stiffer.
-        let b = self.wall_law.stable_step(2.0 * m_min, 2.0 * r_min, 2.0 * i_min, self.params.courant);
+        let b =
+            self.wall_law.stable_step(2.0 * m_min, 2.0 * r_min, 2.0 * i_min, self.params.courant);
         if b.dt_s < a.dt_s { b } else { a }
     }
 
@@ -114,21 +127,36 @@ impl Dem {
     }
 
     fn skin(&self, p: &Particles) -> f64 {
-        self.params.skin_m.unwrap_or_else(|| {
-            0.2 * p.radius_m.iter().copied().fold(f64::INFINITY, f64::min)
-        })
+        self.params
+            .skin_m
+            .unwrap_or_else(|| 0.2 * p.radius_m.iter().copied().fold(f64::INFINITY, f64::min))
     }
 
     /// Advances by `dt_total_s` in `n_sub` equal sub-steps with the external force and torque
     /// per particle held fixed (empty slices = none). Gravity is whatever `world.gravity` says.
-    pub fn advance(&mut self, p: &mut Particles, ext_force_n: &[Vec3], ext_torque_n_m: &[Vec3], dt_total_s: f64, n_sub: usize) -> Result<AdvanceReport, DemError> {
+    pub fn advance(
+        &mut self,
+        p: &mut Particles,
+        ext_force_n: &[Vec3],
+        ext_torque_n_m: &[Vec3],
+        dt_total_s: f64,
+        n_sub: usize,
+    ) -> Result<AdvanceReport, DemError> {
         let n = p.len();
-        for (what, s) in [("ext_force_n", ext_force_n.len()), ("ext_torque_n_m", ext_torque_n_m.len())] {
+        for (what, s) in
+            [("ext_force_n", ext_force_n.len()), ("ext_torque_n_m", ext_torque_n_m.len())]
+        {
             if s != 0 && s != n {
                 return Err(DemError::LengthMismatch { what, got: s, expected: n });
             }
         }
-        check_param(dt_total_s > 0.0 && dt_total_s.is_finite(), "dt_total_s", dt_total_s, "> 0", "time must advance")?;
+        check_param(
+            dt_total_s > 0.0 && dt_total_s.is_finite(),
+            "dt_total_s",
+            dt_total_s,
+            "> 0",
+            "time must advance",
+        )?;
         check_param(n_sub >= 1, "n_sub", n_sub as f64, ">= 1", "at least one sub-step")?;
         let dt = dt_total_s / n_sub as f64;
         let rebuilds0 = p.contacts.rebuilds;
@@ -151,11 +179,25 @@ impl Dem {
             self.sub_step(p, ext_force_n, ext_torque_n_m, dt, skin, s)?;
         }
         let (contacts, max_overlap_ratio) = contact_stats(p);
-        Ok(AdvanceReport { sub_steps: n_sub, dt_sub_s: dt, rebuilds: p.contacts.rebuilds - rebuilds0, contacts, max_overlap_ratio })
+        Ok(AdvanceReport {
+            sub_steps: n_sub,
+            dt_sub_s: dt,
+            rebuilds: p.contacts.rebuilds - rebuilds0,
+            contacts,
+            max_overlap_ratio,
+        })
     }
 
     /// One velocity-Verlet sub-step: kick–drift, (rebuild), contact forces, gather–kick.
-    fn sub_step(&mut self, p: &mut Particles, ext_f: &[Vec3], ext_t: &[Vec3], dt: f64, skin: f64, s: usize) -> Result<(), DemError> {
+    fn sub_step(
+        &mut self,
+        p: &mut Particles,
+        ext_f: &[Vec3],
+        ext_t: &[Vec3],
+        dt: f64,
+        skin: f64,
+        s: usize,
+    ) -> Result<(), DemError> {
         let moved2 = self.kick_drift(p, ext_f, ext_t, dt);
         if !moved2.is_finite() {
             return Err(first_non_finite(p, s));
@@ -199,8 +241,7 @@ impl Dem {
                     if !ext_t.is_empty() {
                         t += ext_t[i];
                     }
-                    let m = mass[i];
-                    let dv = (f / m + g) * h;
+                    let dv = (f * (1.0 / mass[i]) + g) * h;
                     vs[k] += dv;
                     let w_new = kick_omega(&ws[k], &t, &inertia[i], &qs[k], shape[i].is_ball(), h);
                     let dw = w_new - ws[k];
@@ -216,7 +257,9 @@ impl Dem {
                     qs[k] = rotate(&qs[k], &ws[k], dt);
                     world.wrap(&mut xs[k], &ext);
                     let d2 = world.min_image(xs[k] - refp[i], &ext).norm_squared();
-                    let ok = d2.is_finite() && vs[k].iter().all(|v| v.is_finite()) && ws[k].iter().all(|v| v.is_finite());
+                    let ok = d2.is_finite()
+                        && vs[k].iter().all(|v| v.is_finite())
+                        && ws[k].iter().all(|v| v.is_finite());
                     worst = if ok { worst.max(d2) } else { f64::NAN };
                     if !ok {
                         break;
@@ -232,10 +275,22 @@ impl Dem {
         let ext = self.world.extent_m();
         let world = &self.world;
         let law = &self.law;
-        let band = forces::Numerics { dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 }, spring_only: self.params.coulomb_spring_only };
+        let band = forces::Numerics {
+            dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
+            spring_only: self.params.coulomb_spring_only,
+        };
         let balls = p.contacts.all_balls;
         let cs = &mut p.contacts;
-        let (pos, vel, om, ori, rad, mass, shape, shapes) = (&p.position_m, &cs.v_pred, &cs.w_pred, &p.orientation, &p.radius_m, &p.mass_kg, &p.shape, &p.shapes);
+        let (pos, vel, om, ori, rad, mass, shape, shapes) = (
+            &p.position_m,
+            &cs.v_pred,
+            &cs.w_pred,
+            &p.orientation,
+            &p.radius_m,
+            &p.mass_kg,
+            &p.shape,
+            &p.shapes,
+        );
         cs.pairs
             .par_chunks(CHUNK)
             .zip(cs.xi.par_chunks_mut(CHUNK))
@@ -246,7 +301,21 @@ impl Dem {
                         let [a, b] = prs[k];
                         let (a, b) = (a as usize, b as usize);
                         let d = world.min_image(pos[b] - pos[a], &ext);
-                        outs[k] = forces::ball_pair(law, d, &vel[a], &vel[b], &om[a], &om[b], rad[a], rad[b], mass[a], mass[b], &mut xis[k], dt_hist, band);
+                        outs[k] = forces::ball_pair(
+                            law,
+                            d,
+                            &vel[a],
+                            &vel[b],
+                            &om[a],
+                            &om[b],
+                            rad[a],
+                            rad[b],
+                            mass[a],
+                            mass[b],
+                            &mut xis[k],
+                            dt_hist,
+                            band,
+                        );
                     }
                     return;
                 }
@@ -261,7 +330,11 @@ impl Dem {
                         q: ori[i],
                         r: rad[i],
                         m: mass[i],
-                        shape: if shape[i].is_ball() { None } else { shapes.get(shape[i]).map(|s| &*s.geometry) },
+                        shape: if shape[i].is_ball() {
+                            None
+                        } else {
+                            shapes.get(shape[i]).map(|s| &*s.geometry)
+                        },
                     };
                     let (ba, bb) = (body(a), body(b));
                     outs[k] = if ba.shape.is_none() && bb.shape.is_none() {
@@ -281,14 +354,26 @@ impl Dem {
         let nw = walls.len();
         let nws = nw.max(1);
         let wall_law = &self.wall_law;
-        let band = forces::Numerics { dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 }, spring_only: self.params.coulomb_spring_only };
+        let band = forces::Numerics {
+            dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
+            spring_only: self.params.coulomb_spring_only,
+        };
         let cs = &mut p.contacts;
         if cs.wall_xi.len() != p.position_m.len() * nws {
             cs.wall_xi.resize(p.position_m.len() * nws, Vec3::zeros());
         }
-        let (first_off, second_off, second_pairs, pair_out) = (&cs.first_off, &cs.second_off, &cs.second_pairs, &cs.pair_out);
+        let (first_off, second_off, second_pairs, pair_out) =
+            (&cs.first_off, &cs.second_off, &cs.second_pairs, &cs.pair_out);
         let (vps, wps) = (&cs.v_pred, &cs.w_pred);
-        let (pos, ori, rad, mass, inertia, shape, shapes) = (&p.position_m, &p.orientation, &p.radius_m, &p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.shapes);
+        let (pos, ori, rad, mass, inertia, shape, shapes) = (
+            &p.position_m,
+            &p.orientation,
+            &p.radius_m,
+            &p.mass_kg,
+            &p.inertia_kg_m2,
+            &p.shape,
+            &p.shapes,
+        );
         cs.force
             .par_chunks_mut(CHUNK)
             .zip(cs.torque.par_chunks_mut(CHUNK))
@@ -310,11 +395,46 @@ impl Dem {
                         f += pf.f;
                         t += pf.tb;
                     }
-                    if nw > 0 {
-                        let conv = if shape[i].is_ball() { None } else { shapes.get(shape[i]) };
-                        let body = Body { x: pos[i], v: vps[i], w: wps[i], q: ori[i], r: rad[i], m: mass[i], shape: None };
+                    if nw > 0 && shape[i].is_ball() {
                         for (w, wall) in walls.iter().enumerate() {
-                            let (fw, tw) = forces::wall(wall_law, &wall.point_m, &wall.normal, &body, conv.map(|s| &s.vertices_m[..]), &mut wxs[k * nws + w], dt_hist, band);
+                            let (fw, tw) = forces::ball_wall(
+                                wall_law,
+                                &wall.point_m,
+                                &wall.normal,
+                                &pos[i],
+                                &vps[i],
+                                &wps[i],
+                                rad[i],
+                                mass[i],
+                                &mut wxs[k * nws + w],
+                                dt_hist,
+                                band,
+                            );
+                            f += fw;
+                            t += tw;
+                        }
+                    } else if nw > 0 {
+                        let conv = if shape[i].is_ball() { None } else { shapes.get(shape[i]) };
+                        let body = Body {
+                            x: pos[i],
+                            v: vps[i],
+                            w: wps[i],
+                            q: ori[i],
+                            r: rad[i],
+                            m: mass[i],
+                            shape: None,
+                        };
+                        for (w, wall) in walls.iter().enumerate() {
+                            let (fw, tw) = forces::wall(
+                                wall_law,
+                                &wall.point_m,
+                                &wall.normal,
+                                &body,
+                                conv.map(|s| &s.vertices_m[..]),
+                                &mut wxs[k * nws + w],
+                                dt_hist,
+                                band,
+                            );
                             f += fw;
                             t += tw;
                         }
@@ -330,8 +450,9 @@ impl Dem {
                         if !ext_t.is_empty() {
                             tt += ext_t[i];
                         }
-                        vs[k] += (ft / mass[i] + g) * h;
-                        ws[k] = kick_omega(&ws[k], &tt, &inertia[i], &ori[i], shape[i].is_ball(), h);
+                        vs[k] += (ft * (1.0 / mass[i]) + g) * h;
+                        ws[k] =
+                            kick_omega(&ws[k], &tt, &inertia[i], &ori[i], shape[i].is_ball(), h);
                     }
                 }
             });
@@ -362,7 +483,11 @@ fn rotate(q: &Quat, w: &Vec3, dt: f64) -> Quat {
 
 fn first_non_finite(p: &Particles, s: usize) -> DemError {
     for i in 0..p.len() {
-        for (field, v) in [("position", p.position_m[i]), ("velocity", p.velocity_m_s[i]), ("angular velocity", p.omega_rad_s[i])] {
+        for (field, v) in [
+            ("position", p.position_m[i]),
+            ("velocity", p.velocity_m_s[i]),
+            ("angular velocity", p.omega_rad_s[i]),
+        ] {
             if !v.iter().all(|x| x.is_finite()) {
                 return DemError::NonFinite { id: p.id[i], field, sub_step: s };
             }
@@ -406,7 +531,12 @@ pub fn check_no_overlap(p: &Particles, world: &World, context: &str) -> Result<(
         let d = world.min_image(tmp.position_m[b] - tmp.position_m[a], &ext).norm();
         let ov = tmp.radius_m[a] + tmp.radius_m[b] - d;
         if ov > 0.0 {
-            return Err(DemError::Overlap { id_a: tmp.id[a], id_b: tmp.id[b], overlap_m: ov, context: context.to_string() });
+            return Err(DemError::Overlap {
+                id_a: tmp.id[a],
+                id_b: tmp.id[b],
+                overlap_m: ov,
+                context: context.to_string(),
+            });
         }
     }
     Ok(())
@@ -454,5 +584,52 @@ impl Dem {
             }
         }
         e
+    }
+}
+
+impl Dem {
+    /// Deepest penetration over all particle pairs (parry3d contact query for convex shapes)
+    /// and walls (deepest vertex), m. Uses the current neighbour list.
+    pub fn max_penetration_m(&self, p: &Particles) -> f64 {
+        let ext = self.world.extent_m();
+        let mut worst = 0.0f64;
+        for &[a, b] in &p.contacts.pairs {
+            let (a, b) = (a as usize, b as usize);
+            let d = self.world.min_image(p.position_m[b] - p.position_m[a], &ext);
+            if p.shape[a].is_ball() && p.shape[b].is_ball() {
+                worst = worst.max(p.radius_m[a] + p.radius_m[b] - d.norm());
+                continue;
+            }
+            let ball_a = parry3d_f64::shape::Ball::new(p.radius_m[a]);
+            let ball_b = parry3d_f64::shape::Ball::new(p.radius_m[b]);
+            let ga: &dyn parry3d_f64::shape::Shape = match p.shapes.get(p.shape[a]) {
+                Some(s) if !p.shape[a].is_ball() => &*s.geometry,
+                _ => &ball_a,
+            };
+            let gb: &dyn parry3d_f64::shape::Shape = match p.shapes.get(p.shape[b]) {
+                Some(s) if !p.shape[b].is_ball() => &*s.geometry,
+                _ => &ball_b,
+            };
+            let pa = crate::convert::pose(&Vec3::zeros(), &p.orientation[a]);
+            let pb = crate::convert::pose(&d, &p.orientation[b]);
+            if let Ok(Some(c)) = parry3d_f64::query::contact(&pa, ga, &pb, gb, 0.0) {
+                worst = worst.max(-c.dist);
+            }
+        }
+        for i in 0..p.len() {
+            for wall in &self.world.walls {
+                let s = (p.position_m[i] - wall.point_m).dot(&wall.normal);
+                let depth = match p.shapes.get(p.shape[i]) {
+                    Some(sh) if !p.shape[i].is_ball() => -sh
+                        .vertices_m
+                        .iter()
+                        .map(|v| s + (p.orientation[i] * v).dot(&wall.normal))
+                        .fold(f64::INFINITY, f64::min),
+                    _ => p.radius_m[i] - s,
+                };
+                worst = worst.max(depth);
+            }
+        }
+        worst
     }
 }

@@ -2,9 +2,9 @@
 
 use nalgebra::Vector3;
 
+use crate::DemError;
 use crate::contact::ContactLaw;
 use crate::error::check_param;
-use crate::DemError;
 
 /// Gravity, always stated explicitly: a coupled run gets the submerged weight from the fluid
 /// and must use [`Gravity::Off`]; a dry run (bed generation) applies full gravity.
@@ -49,7 +49,13 @@ impl Wall {
     /// A wall through `point_m` with inward normal `normal` (normalised here).
     pub fn new(name: &str, point_m: Vector3<f64>, normal: Vector3<f64>) -> Result<Self, DemError> {
         let n = normal.norm();
-        check_param(n > 0.0 && n.is_finite(), &format!("wall '{name}'.normal |n|"), n, "> 0", "a plane needs a direction")?;
+        check_param(
+            n > 0.0 && n.is_finite(),
+            &format!("wall '{name}'.normal |n|"),
+            n,
+            "> 0",
+            "a plane needs a direction",
+        )?;
         Ok(Self { name: name.to_string(), point_m, normal: normal / n })
     }
 }
@@ -73,7 +79,12 @@ pub struct World {
 
 impl World {
     /// A domain with no walls. Along non-periodic axes a particle leaving [min, max] is an error.
-    pub fn new(min_m: Vector3<f64>, max_m: Vector3<f64>, periodic: [bool; 3], gravity: Gravity) -> Result<Self, DemError> {
+    pub fn new(
+        min_m: Vector3<f64>,
+        max_m: Vector3<f64>,
+        periodic: [bool; 3],
+        gravity: Gravity,
+    ) -> Result<Self, DemError> {
         for a in 0..3 {
             check_param(
                 max_m[a] > min_m[a] && (max_m[a] - min_m[a]).is_finite(),
@@ -87,7 +98,11 @@ impl World {
     }
 
     /// A closed box: six walls on the faces of [min, max].
-    pub fn closed_box(min_m: Vector3<f64>, max_m: Vector3<f64>, gravity: Gravity) -> Result<Self, DemError> {
+    pub fn closed_box(
+        min_m: Vector3<f64>,
+        max_m: Vector3<f64>,
+        gravity: Gravity,
+    ) -> Result<Self, DemError> {
         let mut w = Self::new(min_m, max_m, [false; 3], gravity)?;
         let names = [["x-min", "x-max"], ["y-min", "y-max"], ["z-min", "z-max"]];
         for a in 0..3 {

@@ -24,7 +24,11 @@ fn setup() -> Setup {
         cells: [14, 20, 14],
         spacing_m: h,
         boundaries: fluid::Boundaries::closed_box(),
-        fluid: fluid::FluidParams { density_kg_m3: 1000.0, kinematic_viscosity_m2_s: 2e-5, ..Default::default() },
+        fluid: fluid::FluidParams {
+            density_kg_m3: 1000.0,
+            kinematic_viscosity_m2_s: 2e-5,
+            ..Default::default()
+        },
         initial_velocity_m_s: [0.0; 3],
         spheres: vec![
             sphere(0, [0.0070, 0.0035, 0.0070], 2500.0),

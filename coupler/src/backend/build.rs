@@ -2,7 +2,9 @@
 //! cases) or from a scene file (`cosim run`).
 
 use dem::{Dem, DemParams, Gravity, Particles, Vec3, Wall, World};
-use fluid::{BoundaryKind, Boundaries, FluidParams, FluidSolver, FluidState, Grid, Oscillatory, Smagorinsky};
+use fluid::{
+    Boundaries, BoundaryKind, FluidParams, FluidSolver, FluidState, Grid, Oscillatory, Smagorinsky,
+};
 
 use super::dem::DemAdapter;
 use super::fluid::FluidAdapter;
@@ -74,7 +76,8 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
                 for i in 0..d[0] {
                     let idx = [i, j, k];
                     let wall = !periodic && (idx[a] == 0 || idx[a] == s.cells[a]);
-                    state.velocity_m_s.c[a][grid.index(i, j, k)] = if wall { 0.0 } else { s.initial_velocity_m_s[a] };
+                    state.velocity_m_s.c[a][grid.index(i, j, k)] =
+                        if wall { 0.0 } else { s.initial_velocity_m_s[a] };
                 }
             }
         }
@@ -89,7 +92,9 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
         if !periodic[a] {
             let mut n = Vec3::zeros();
             n[a] = 1.0;
-            world = world.with_wall(Wall::new(names[a][0], Vec3::zeros(), n)?).with_wall(Wall::new(names[a][1], ext, -n)?);
+            world = world
+                .with_wall(Wall::new(names[a][0], Vec3::zeros(), n)?)
+                .with_wall(Wall::new(names[a][1], ext, -n)?);
         }
     }
     let mut particles = Particles::new();
@@ -101,8 +106,10 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
             sp.radius_m,
             sp.density_kg_m3,
         )?;
-        particles.velocity_m_s[k] = Vec3::new(sp.velocity_m_s[0], sp.velocity_m_s[1], sp.velocity_m_s[2]);
-        particles.omega_rad_s[k] = Vec3::new(sp.omega_rad_s[0], sp.omega_rad_s[1], sp.omega_rad_s[2]);
+        particles.velocity_m_s[k] =
+            Vec3::new(sp.velocity_m_s[0], sp.velocity_m_s[1], sp.velocity_m_s[2]);
+        particles.omega_rad_s[k] =
+            Vec3::new(sp.omega_rad_s[0], sp.omega_rad_s[1], sp.omega_rad_s[2]);
     }
     let dem = Dem::new(world, s.law, s.dem)?;
     let dem = DemAdapter::new(dem, particles, s.occupancy.clone())?;
@@ -125,12 +132,21 @@ pub fn from_scene(
     handover: Handover,
 ) -> Result<(FluidAdapter, DemAdapter, StepOptions), CouplerError> {
     let s = &scene.scene;
-    let unsupported = |what: &str, why: &str| CouplerError::InvalidInput { what: what.into(), detail: why.into() };
+    let unsupported = |what: &str, why: &str| CouplerError::InvalidInput {
+        what: what.into(),
+        detail: why.into(),
+    };
     if !s.physics.contacts && !particles.is_empty() {
-        return Err(unsupported("physics.contacts", "false is not supported by the dem backend yet (it always resolves contacts); set it to true"));
+        return Err(unsupported(
+            "physics.contacts",
+            "false is not supported by the dem backend yet (it always resolves contacts); set it to true",
+        ));
     }
     if !s.physics.rotation && !particles.is_empty() {
-        return Err(unsupported("physics.rotation", "false is not supported by the coupled driver yet; set it to true"));
+        return Err(unsupported(
+            "physics.rotation",
+            "false is not supported by the coupled driver yet; set it to true",
+        ));
     }
     let b = &s.domain.boundary;
     let boundaries = Boundaries {
@@ -146,11 +162,17 @@ pub fn from_scene(
         ..FluidParams::default()
     };
     if s.physics.turbulence {
-        fp.smagorinsky = Some(Smagorinsky { cs: s.fluid.les.smagorinsky_cs, van_driest: s.fluid.les.van_driest });
+        fp.smagorinsky = Some(Smagorinsky {
+            cs: s.fluid.les.smagorinsky_cs,
+            van_driest: s.fluid.les.van_driest,
+        });
     }
     if s.physics.oscillatory {
         let o = scene.derived.oscillation.as_ref().ok_or_else(|| {
-            unsupported("forcing.oscillatory", "physics.oscillatory = true needs [forcing.oscillatory]")
+            unsupported(
+                "forcing.oscillatory",
+                "physics.oscillatory = true needs [forcing.oscillatory]",
+            )
         })?;
         fp.oscillatory = Some(Oscillatory {
             amplitude_m_s: o.velocity_amplitude_m_s,
@@ -187,11 +209,15 @@ pub fn from_scene(
     let substeps = match (s.coupling.substep_policy, s.coupling.substep_count) {
         (crate::scene::types::SubstepPolicy::Fixed, Some(n)) => SubstepRequest::Fixed(n),
         (crate::scene::types::SubstepPolicy::Fixed, None) => {
-            return Err(unsupported("coupling.substep_count", "required when substep_policy = \"fixed\""));
+            return Err(unsupported(
+                "coupling.substep_count",
+                "required when substep_policy = \"fixed\"",
+            ));
         }
         (crate::scene::types::SubstepPolicy::Auto, _) => SubstepRequest::Auto,
     };
-    let opts = StepOptions { dt_max_s: s.coupling.dt_max_s, dt_min_s: s.coupling.dt_min_s, substeps };
+    let opts =
+        StepOptions { dt_max_s: s.coupling.dt_max_s, dt_min_s: s.coupling.dt_min_s, substeps };
     Ok((f, d, opts))
 }
 

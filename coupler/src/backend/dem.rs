@@ -55,7 +55,11 @@ pub struct DemAdapter {
 impl DemAdapter {
     /// Wraps a DEM solver and its particles. Errors if the DEM world applies gravity (the
     /// coupled formulation gets the submerged weight from the fluid) or ids exceed `u32`.
-    pub fn new(dem: Dem, particles: Particles, params: OccupancyParams) -> Result<Self, CouplerError> {
+    pub fn new(
+        dem: Dem,
+        particles: Particles,
+        params: OccupancyParams,
+    ) -> Result<Self, CouplerError> {
         if let Gravity::On { acceleration_m_s2 } = dem.world().gravity {
             return Err(CouplerError::InvalidInput {
                 what: "DEM gravity".into(),
@@ -93,10 +97,10 @@ impl DemAdapter {
                 if particles.shape[k].is_ball() {
                     None
                 } else {
-                    particles
-                        .shapes
-                        .get(particles.shape[k])
-                        .map(|s| ParryInside { shape: s.geometry.clone(), radius_m: s.bounding_radius_m })
+                    particles.shapes.get(particles.shape[k]).map(|s| ParryInside {
+                        shape: s.geometry.clone(),
+                        radius_m: s.bounding_radius_m,
+                    })
                 }
             })
             .collect();
@@ -172,7 +176,12 @@ impl DemAdapter {
             positions_m: flat(&p.position_m).into(),
             velocities_m_s: flat(&p.velocity_m_s).into(),
             angular_velocities_rad_s: flat(&p.omega_rad_s).into(),
-            orientations: p.orientation.iter().flat_map(|q| [q.coords.x, q.coords.y, q.coords.z, q.coords.w]).collect::<Vec<_>>().into(),
+            orientations: p
+                .orientation
+                .iter()
+                .flat_map(|q| [q.coords.x, q.coords.y, q.coords.z, q.coords.w])
+                .collect::<Vec<_>>()
+                .into(),
         }
     }
 }
@@ -192,7 +201,10 @@ impl DemBackend for DemAdapter {
         }
     }
 
-    fn start(&mut self, grid: &GridDescription) -> Result<(ParticleKinematics, schema::Occupancy), CouplerError> {
+    fn start(
+        &mut self,
+        grid: &GridDescription,
+    ) -> Result<(ParticleKinematics, schema::Occupancy), CouplerError> {
         let spec = grid.spec();
         spec.validate()?;
         let p = &self.particles;
@@ -221,7 +233,10 @@ impl DemBackend for DemAdapter {
             });
         }
         if ctl.n_sub == 0 {
-            return Err(CouplerError::InvalidInput { what: "step control n_sub".into(), detail: "0; at least 1 sub-step".into() });
+            return Err(CouplerError::InvalidInput {
+                what: "step control n_sub".into(),
+                detail: "0; at least 1 sub-step".into(),
+            });
         }
         for k in 0..n {
             let f = &loads.force_n[3 * k..3 * k + 3];
@@ -240,19 +255,23 @@ impl DemBackend for DemAdapter {
             for k in 0..n {
                 self.velocity_before[k] = self.particles.velocity_m_s[k];
                 if had {
-                    self.contact_impulse[k] += self.particles.contacts.force_n()[k] * (0.5 * dt_sub);
+                    self.contact_impulse[k] +=
+                        self.particles.contacts.force_n()[k] * (0.5 * dt_sub);
                 }
             }
             report = self.dem.advance(&mut self.particles, &self.ext_f, &self.ext_t, dt_sub, 1)?;
             worst_overlap = worst_overlap.max(report.max_overlap_ratio);
             for k in 0..n {
                 if had {
-                    self.contact_impulse[k] += self.particles.contacts.force_n()[k] * (0.5 * dt_sub);
+                    self.contact_impulse[k] +=
+                        self.particles.contacts.force_n()[k] * (0.5 * dt_sub);
                 } else {
                     // First sub-step of the run: the start-of-step force was computed inside
                     // `advance`; recover the impulse from the momentum change.
                     let m = self.particles.mass_kg[k];
-                    self.contact_impulse[k] = (self.particles.velocity_m_s[k] - self.velocity_before[k]) * m - self.ext_f[k] * dt_sub;
+                    self.contact_impulse[k] =
+                        (self.particles.velocity_m_s[k] - self.velocity_before[k]) * m
+                            - self.ext_f[k] * dt_sub;
                 }
             }
         }

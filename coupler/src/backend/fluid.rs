@@ -8,7 +8,9 @@ use fluid::{BoundaryKind, FaceField, FluidSolver, FluidState, ForceField};
 
 use super::{ExchangeReport, FluidBackend, GridDescription, ParticleProperties, check_len};
 use crate::CouplerError;
-use crate::exchange::{Exchange, FieldLayout, Handover, ParticleView, hydro_loads, mixture_momentum};
+use crate::exchange::{
+    Exchange, FieldLayout, Handover, ParticleView, hydro_loads, mixture_momentum,
+};
 use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
 use crate::schema::{self, FluidDiagnostics, HydroLoads, ParticleKinematics, StepControl};
 
@@ -59,7 +61,11 @@ pub struct FluidAdapter {
 
 impl FluidAdapter {
     /// Wraps a solver and its initial state; `mode` picks how eq. 7–8 reach the fluid.
-    pub fn new(solver: FluidSolver, state: FluidState, mode: Handover) -> Result<Self, CouplerError> {
+    pub fn new(
+        solver: FluidSolver,
+        state: FluidState,
+        mode: Handover,
+    ) -> Result<Self, CouplerError> {
         let grid = *solver.grid();
         let b = solver.boundaries();
         let spec = GridSpec {
@@ -73,7 +79,11 @@ impl FluidAdapter {
         if state.density_kg_m3.len() != layout.len() {
             return Err(CouplerError::InvalidInput {
                 what: "fluid state".into(),
-                detail: format!("has {} cells, the grid {}", state.density_kg_m3.len(), layout.len()),
+                detail: format!(
+                    "has {} cells, the grid {}",
+                    state.density_kg_m3.len(),
+                    layout.len()
+                ),
             });
         }
         let rho_f = solver.params().density_kg_m3;
@@ -131,13 +141,23 @@ impl FluidAdapter {
         mixture_momentum(&self.spec, &self.layout, &self.state.density_kg_m3, [&v[0], &v[1], &v[2]])
     }
 
-    fn take_state(&mut self, kin: &ParticleKinematics, occ: &schema::Occupancy) -> Result<(), CouplerError> {
+    fn take_state(
+        &mut self,
+        kin: &ParticleKinematics,
+        occ: &schema::Occupancy,
+    ) -> Result<(), CouplerError> {
         let n = self.density_kg_m3.len();
         let step = kin.step;
         check_len("dem", step, "kinematics.ids", kin.ids.len(), n)?;
         check_len("dem", step, "kinematics.positions_m", kin.positions_m.len(), 3 * n)?;
         check_len("dem", step, "kinematics.velocities_m_s", kin.velocities_m_s.len(), 3 * n)?;
-        check_len("dem", step, "kinematics.angular_velocities_rad_s", kin.angular_velocities_rad_s.len(), 3 * n)?;
+        check_len(
+            "dem",
+            step,
+            "kinematics.angular_velocities_rad_s",
+            kin.angular_velocities_rad_s.len(),
+            3 * n,
+        )?;
         self.kin.clone_from(kin);
         from_message(&self.spec, occ, n, &mut self.occ)
     }
@@ -166,7 +186,12 @@ fn empty_kinematics() -> ParticleKinematics {
 }
 
 /// Copies a schema occupancy into the internal form, checking dims, lengths and ranges.
-pub fn from_message(g: &GridSpec, m: &schema::Occupancy, n_particles: usize, out: &mut Occupancy) -> Result<(), CouplerError> {
+pub fn from_message(
+    g: &GridSpec,
+    m: &schema::Occupancy,
+    n_particles: usize,
+    out: &mut Occupancy,
+) -> Result<(), CouplerError> {
     let parts: [(&SparseFractionsMsg, Location, &str); 4] = [
         (&m.centre, Location::Centre, "centre"),
         (&m.face_x, Location::Face(0), "face_x"),
@@ -175,17 +200,28 @@ pub fn from_message(g: &GridSpec, m: &schema::Occupancy, n_particles: usize, out
     ];
     for (s, loc, name) in parts {
         let dims = g.dims(loc).map(|d| d as u32);
-        let bad = |detail: String| CouplerError::Protocol { side: "dem".into(), step: m.step, detail: format!("occupancy.{name}: {detail}") };
+        let bad = |detail: String| CouplerError::Protocol {
+            side: "dem".into(),
+            step: m.step,
+            detail: format!("occupancy.{name}: {detail}"),
+        };
         if s.dims != dims {
             return Err(bad(format!("dims {:?}, the fluid grid has {:?}", s.dims, dims)));
         }
         let len = s.fraction.len();
         if s.particle.len() != len || s.cell.len() != len {
-            return Err(bad(format!("{} particles, {} cells, {} fractions", s.particle.len(), s.cell.len(), len)));
+            return Err(bad(format!(
+                "{} particles, {} cells, {} fractions",
+                s.particle.len(),
+                s.cell.len(),
+                len
+            )));
         }
         let ncell = g.len(loc) as u32;
         if let Some(e) = (0..len).find(|&e| {
-            s.particle[e] as usize >= n_particles || s.cell[e] >= ncell || !(s.fraction[e] > 0.0 && s.fraction[e] <= 1.0)
+            s.particle[e] as usize >= n_particles
+                || s.cell[e] >= ncell
+                || !(s.fraction[e] > 0.0 && s.fraction[e] <= 1.0)
         }) {
             return Err(bad(format!(
                 "entry {e}: particle {} cell {} fraction {} (particles < {n_particles}, cells < {ncell}, 0 < fraction ≤ 1)",
@@ -242,7 +278,9 @@ impl FluidBackend for FluidAdapter {
         let t0 = Instant::now();
         let n = props.ids.len();
         check_len("dem", 0, "properties.density_kg_m3", props.density_kg_m3.len(), n)?;
-        if let Some((p, d)) = props.density_kg_m3.iter().enumerate().find(|(_, d)| !(d.is_finite() && **d > 0.0)) {
+        if let Some((p, d)) =
+            props.density_kg_m3.iter().enumerate().find(|(_, d)| !(d.is_finite() && **d > 0.0))
+        {
             return Err(CouplerError::InvalidInput {
                 what: format!("particle {} density", props.ids[p]),
                 detail: format!("{d} kg/m³ must be finite and > 0"),
@@ -264,18 +302,32 @@ impl FluidBackend for FluidAdapter {
         };
         let [v0, v1, v2] = &mut self.state.velocity_m_s.c;
         let [f0, f1, f2] = &mut self.force.c;
-        let r = self.exchange.initialize(&self.layout, &self.occ, &view, &mut self.state.density_kg_m3, [v0, v1, v2], [f0, f1, f2]);
+        let r = self.exchange.initialize(
+            &self.layout,
+            &self.occ,
+            &view,
+            &mut self.state.density_kg_m3,
+            [v0, v1, v2],
+            [f0, f1, f2],
+        );
         self.force.fill_zero();
         Ok(self.report(0, r, t0))
     }
 
-    fn advance(&mut self, ctl: &StepControl) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
+    fn advance(
+        &mut self,
+        ctl: &StepControl,
+    ) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
         let t0 = Instant::now();
         let d = self.solver.step(&mut self.state, &self.force, ctl.dt_s)?;
         self.last_dt_s = ctl.dt_s;
         let t1 = Instant::now();
         if self.exchange.mode() == Handover::Source {
-            self.solver.acceleration_without_force(&self.state, &self.force, &mut self.accel_wo_force);
+            self.solver.acceleration_without_force(
+                &self.state,
+                &self.force,
+                &mut self.accel_wo_force,
+            );
         }
         let v = ParticleView {
             position_m: self.kin.positions_m.as_slice(),
@@ -332,10 +384,18 @@ impl FluidBackend for FluidAdapter {
         Ok((loads, diag))
     }
 
-    fn exchange(&mut self, kin: &ParticleKinematics, occ: &schema::Occupancy) -> Result<ExchangeReport, CouplerError> {
+    fn exchange(
+        &mut self,
+        kin: &ParticleKinematics,
+        occ: &schema::Occupancy,
+    ) -> Result<ExchangeReport, CouplerError> {
         let t0 = Instant::now();
         if self.last_dt_s <= 0.0 {
-            return Err(CouplerError::Protocol { side: "fluid".into(), step: kin.step, detail: "exchange before the first advance".into() });
+            return Err(CouplerError::Protocol {
+                side: "fluid".into(),
+                step: kin.step,
+                detail: "exchange before the first advance".into(),
+            });
         }
         self.v_prev.clone_from(&self.kin.velocities_m_s.0);
         self.take_state(kin, occ)?;
@@ -365,7 +425,8 @@ impl FluidBackend for FluidAdapter {
             for p in 0..self.mass_kg.len() {
                 for a in 0..3 {
                     let k = 3 * p + a;
-                    let jc = self.mass_kg[p] * (self.kin.velocities_m_s[k] - self.v_prev[k]) - self.force_buf[k] * dt;
+                    let jc = self.mass_kg[p] * (self.kin.velocities_m_s[k] - self.v_prev[k])
+                        - self.force_buf[k] * dt;
                     self.reaction_n[k] = -(h[p][a] - jc) / dt;
                 }
             }

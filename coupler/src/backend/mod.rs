@@ -27,7 +27,8 @@ use serde::{Deserialize, Serialize};
 use crate::CouplerError;
 use crate::occupancy::GridSpec;
 use crate::schema::{
-    DemDiagnostics, F64Array, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics, StepControl, U32Array,
+    DemDiagnostics, F64Array, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics,
+    StepControl, U32Array,
 };
 
 /// Fluid → DEM at the handshake: the fluid grid, for the occupancy.
@@ -47,11 +48,21 @@ pub struct GridDescription {
 impl GridDescription {
     /// The occupancy module's grid type.
     pub fn spec(&self) -> GridSpec {
-        GridSpec { n: self.n.map(|x| x as usize), spacing_m: self.spacing_m, origin_m: self.origin_m, periodic: self.periodic }
+        GridSpec {
+            n: self.n.map(|x| x as usize),
+            spacing_m: self.spacing_m,
+            origin_m: self.origin_m,
+            periodic: self.periodic,
+        }
     }
     /// From the occupancy module's grid type.
     pub fn from_spec(g: &GridSpec) -> Self {
-        Self { n: g.n.map(|x| x as u32), spacing_m: g.spacing_m, origin_m: g.origin_m, periodic: g.periodic }
+        Self {
+            n: g.n.map(|x| x as u32),
+            spacing_m: g.spacing_m,
+            origin_m: g.origin_m,
+            periodic: g.periodic,
+        }
     }
 }
 
@@ -102,9 +113,16 @@ pub trait FluidBackend: Send {
     ) -> Result<ExchangeReport, CouplerError>;
     /// Steps 1–2 of the coupling step `ctl`: advance the fluid by `ctl.dt_s` and return the
     /// per-particle hydrodynamic loads (eqs. 5–6 without contacts) and the diagnostics.
-    fn advance(&mut self, ctl: &StepControl) -> Result<(HydroLoads, FluidDiagnostics), CouplerError>;
+    fn advance(
+        &mut self,
+        ctl: &StepControl,
+    ) -> Result<(HydroLoads, FluidDiagnostics), CouplerError>;
     /// Step 5: the exchange with the particle state at the end of the step.
-    fn exchange(&mut self, kin: &ParticleKinematics, occ: &Occupancy) -> Result<ExchangeReport, CouplerError>;
+    fn exchange(
+        &mut self,
+        kin: &ParticleKinematics,
+        occ: &Occupancy,
+    ) -> Result<ExchangeReport, CouplerError>;
 }
 
 /// The DEM side of a coupled run.
@@ -112,7 +130,10 @@ pub trait DemBackend: Send {
     /// Handshake: the static particle properties and the stable sub-step.
     fn properties(&self) -> ParticleProperties;
     /// Start: take the fluid grid; return the initial kinematics and occupancy.
-    fn start(&mut self, grid: &GridDescription) -> Result<(ParticleKinematics, Occupancy), CouplerError>;
+    fn start(
+        &mut self,
+        grid: &GridDescription,
+    ) -> Result<(ParticleKinematics, Occupancy), CouplerError>;
     /// Steps 3–4 of the coupling step `ctl`: `ctl.n_sub` sub-steps with `loads` held fixed,
     /// then the kinematics and occupancy at the end of the step, and the diagnostics.
     fn advance(
@@ -123,7 +144,13 @@ pub trait DemBackend: Send {
 }
 
 /// Checks that a per-particle message matches the particle count, naming the field.
-pub(crate) fn check_len(side: &str, step: u64, what: &str, got: usize, expected: usize) -> Result<(), CouplerError> {
+pub(crate) fn check_len(
+    side: &str,
+    step: u64,
+    what: &str,
+    got: usize,
+    expected: usize,
+) -> Result<(), CouplerError> {
     if got == expected {
         Ok(())
     } else {

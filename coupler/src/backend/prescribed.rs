@@ -10,6 +10,9 @@ use crate::backend::fluid::{empty_occupancy_message, to_message};
 use crate::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams};
 use crate::schema::{self, DemDiagnostics, HydroLoads, ParticleKinematics, StepControl};
 
+/// One prescribed sphere: `(id, radius_m, density_kg_m3, position_m, velocity_m_s, omega_rad_s)`.
+pub type PrescribedSphere = (u32, f64, f64, [f64; 3], [f64; 3], [f64; 3]);
+
 /// Spheres in prescribed uniform motion.
 pub struct PrescribedSpheres {
     ids: Vec<u32>,
@@ -26,7 +29,7 @@ pub struct PrescribedSpheres {
 
 impl PrescribedSpheres {
     /// Spheres `(id, radius_m, density_kg_m3, position_m, velocity_m_s, omega_rad_s)`.
-    pub fn new(spheres: &[(u32, f64, f64, [f64; 3], [f64; 3], [f64; 3])]) -> Result<Self, CouplerError> {
+    pub fn new(spheres: &[PrescribedSphere]) -> Result<Self, CouplerError> {
         for s in spheres {
             if !(s.1 > 0.0 && s.2 > 0.0) {
                 return Err(CouplerError::InvalidInput {
@@ -61,7 +64,13 @@ impl PrescribedSpheres {
             detail: "occupancy before start".into(),
         })?;
         let (pos, rad) = (&self.position_m, &self.radius_m);
-        occupancy::compute_with(g, &OccupancyParams::default(), pos.len(), |k| (pos[k], Body::Sphere { radius_m: rad[k] }), &mut self.occ);
+        occupancy::compute_with(
+            g,
+            &OccupancyParams::default(),
+            pos.len(),
+            |k| (pos[k], Body::Sphere { radius_m: rad[k] }),
+            &mut self.occ,
+        );
         to_message(g, &self.occ, step, &mut self.occ_msg);
         Ok(())
     }
@@ -74,27 +83,42 @@ impl PrescribedSpheres {
             positions_m: flat(&self.position_m).into(),
             velocities_m_s: flat(&self.velocity_m_s).into(),
             angular_velocities_rad_s: flat(&self.omega_rad_s).into(),
-            orientations: self.ids.iter().flat_map(|_| [0.0, 0.0, 0.0, 1.0]).collect::<Vec<_>>().into(),
+            orientations: self
+                .ids
+                .iter()
+                .flat_map(|_| [0.0, 0.0, 0.0, 1.0])
+                .collect::<Vec<_>>()
+                .into(),
         }
     }
 }
 
 impl DemBackend for PrescribedSpheres {
     fn properties(&self) -> ParticleProperties {
-        let vol: Vec<f64> = self.radius_m.iter().map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r).collect();
+        let vol: Vec<f64> =
+            self.radius_m.iter().map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r).collect();
         ParticleProperties {
             ids: self.ids.clone().into(),
             density_kg_m3: self.density_kg_m3.clone().into(),
-            mass_kg: vol.iter().zip(&self.density_kg_m3).map(|(v, d)| v * d).collect::<Vec<_>>().into(),
+            mass_kg: vol
+                .iter()
+                .zip(&self.density_kg_m3)
+                .map(|(v, d)| v * d)
+                .collect::<Vec<_>>()
+                .into(),
             volume_m3: vol.into(),
             stable_dt_sub_s: f64::INFINITY,
         }
     }
 
-    fn start(&mut self, grid: &GridDescription) -> Result<(ParticleKinematics, schema::Occupancy), CouplerError> {
+    fn start(
+        &mut self,
+        grid: &GridDescription,
+    ) -> Result<(ParticleKinematics, schema::Occupancy), CouplerError> {
         let g = grid.spec();
         g.validate()?;
-        let bodies: Vec<Body> = self.radius_m.iter().map(|r| Body::Sphere { radius_m: *r }).collect();
+        let bodies: Vec<Body> =
+            self.radius_m.iter().map(|r| Body::Sphere { radius_m: *r }).collect();
         occupancy::validate_bodies(&g, &self.position_m, &bodies)?;
         self.grid = Some(g);
         self.occupancy(0)?;
@@ -119,7 +143,13 @@ impl DemBackend for PrescribedSpheres {
             }
         }
         self.occupancy(ctl.step + 1)?;
-        let diag = DemDiagnostics { step: ctl.step, contact_count: 0, max_overlap_ratio: 0.0, n_sub: ctl.n_sub, stage_time_s: BTreeMap::new() };
+        let diag = DemDiagnostics {
+            step: ctl.step,
+            contact_count: 0,
+            max_overlap_ratio: 0.0,
+            n_sub: ctl.n_sub,
+            stage_time_s: BTreeMap::new(),
+        };
         Ok((self.kinematics(ctl.step + 1), self.occ_msg.clone(), diag))
     }
 }

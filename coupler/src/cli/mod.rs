@@ -1,7 +1,9 @@
 //! The `cosim` command line: argument parsing (clap), the subcommands, and the one place where
 //! outcomes become exit codes ([`exit`]).
 
+mod diff;
 pub mod exit;
+mod inspect;
 mod run;
 mod scenes;
 mod verify;
@@ -72,6 +74,52 @@ pub enum Command {
         #[arg(long)]
         list: bool,
     },
+    /// Summarise a coupling log: scene, steps, channels, diagnostics, first fault.
+    ///
+    /// Also reads a log whose writer was killed (no summary section, cut inside a chunk): it is
+    /// summarised up to the cut and reported as truncated. Exit status 2 for a missing file, a
+    /// file that is not MCAP, or an MCAP file without cosim channels.
+    Inspect {
+        /// The .mcap log.
+        #[arg(value_name = "LOG")]
+        log: PathBuf,
+        /// Print the summary as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compare two coupling logs step by step, per channel and field.
+    ///
+    /// Compares step control, kinematics, occupancy, loads, diagnostics scalars and faults
+    /// (not wall-clock stage timings, not the visualisation channels); particles are matched by
+    /// id, occupancy entries by (particle, cell). The report names the first difference: step,
+    /// channel, field, particle id or cell, both values and |A-B|. Exit status 0 when equal
+    /// within the tolerance, 1 when they differ, 2 for bad input.
+    Diff {
+        /// First log.
+        #[arg(value_name = "A")]
+        a: PathBuf,
+        /// Second log.
+        #[arg(value_name = "B")]
+        b: PathBuf,
+        /// Print the report as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Absolute tolerance, in each field's unit: values are equal when
+        /// |a-b| <= abs + rel*max(|a|,|b|). Default 0 (with rel 0: bit-exact).
+        #[arg(long, value_name = "X", default_value_t = 0.0, allow_negative_numbers = true)]
+        abs_tol: f64,
+        /// Relative tolerance (dimensionless), see --abs-tol. Default 0.
+        #[arg(long, value_name = "Y", default_value_t = 0.0, allow_negative_numbers = true)]
+        rel_tol: f64,
+        /// Compare only these channels (repeatable): a topic such as /dem/kinematics, or one of
+        /// step, kinematics, occupancy, loads, fluid-diagnostics, dem-diagnostics, fault.
+        #[arg(long = "channel", value_name = "CHANNEL")]
+        channels: Vec<String>,
+        /// Compare the steps (and channels) both logs have; steps on one side only are listed
+        /// but do not make the logs different.
+        #[arg(long)]
+        common_steps: bool,
+    },
 }
 
 /// `cosim scene …`
@@ -134,5 +182,17 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
         Command::Scene(SceneCommand::Reference) => scenes::reference(),
         Command::Scene(SceneCommand::Schema) => scenes::schema(),
         Command::Verify { cases, json, size, list } => verify::verify(&cases, json, size, list),
+        Command::Inspect { log, json } => inspect::run(&log, json),
+        Command::Diff { a, b, json, abs_tol, rel_tol, channels, common_steps } => {
+            diff::run(diff::DiffArgs {
+                a: &a,
+                b: &b,
+                json,
+                abs_tol,
+                rel_tol,
+                channels: &channels,
+                common_steps,
+            })
+        }
     }
 }

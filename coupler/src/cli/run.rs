@@ -168,17 +168,20 @@ fn coupled_stage(
 ) -> Result<StageReport, CouplerError> {
     // >>> CALL SITE of the coupling driver (issue 5, `coupler::driver`): run the coupled
     // stage of `l` into `_dir` (run.mcap per l.scene.recording), reporting through
-    // `progress`, starting from DIR/bed.csv when the scene generated a bed, and return its
-    // StageReport (status Done, steps, simulated time, final diagnostics in `detail`).
-    let reason = "the coupled fluid–DEM driver (coupler::driver, issue 5) is not in this \
-                  build yet; the stages above ran";
-    progress.note(&format!("[coupled] not available: {reason}"));
+    // `progress`, starting from DIR/bed.csv when the scene generated a bed.
+    let opts = crate::driver::RunOptions {
+        out_dir: _dir.to_path_buf(),
+        mode: crate::transport::Mode::Thread,
+        handover: crate::exchange::Handover::Overwrite,
+        write_summary: false,
+    };
+    let s = crate::driver::run(l, &opts, progress)?;
     Ok(StageReport {
         name: "coupled".into(),
-        status: StageStatus::NotAvailable,
-        wall_s: 0.0,
-        steps: 0,
-        simulated_time_s: 0.0,
-        detail: json!({ "reason": reason, "duration_s": l.scene.coupling.duration_s }),
+        status: StageStatus::Done,
+        wall_s: s.wall_s,
+        steps: s.steps,
+        simulated_time_s: s.t_end_s,
+        detail: serde_json::to_value(&s).unwrap_or_else(|e| json!({ "error": e.to_string() })),
     })
 }

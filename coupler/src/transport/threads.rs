@@ -11,8 +11,12 @@ use std::thread::JoinHandle;
 use crossbeam_channel::{Receiver, Sender, bounded};
 
 use crate::CouplerError;
-use crate::backend::{DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties};
-use crate::schema::{DemDiagnostics, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics, StepControl};
+use crate::backend::{
+    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
+};
+use crate::schema::{
+    DemDiagnostics, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics, StepControl,
+};
 
 enum FluidRequest {
     Start(Box<(ParticleProperties, ParticleKinematics, Occupancy)>),
@@ -36,11 +40,19 @@ enum DemReply {
 }
 
 fn gone(side: &str, step: u64) -> CouplerError {
-    CouplerError::Protocol { side: side.into(), step, detail: "the side's thread stopped (it panicked or exited)".into() }
+    CouplerError::Protocol {
+        side: side.into(),
+        step,
+        detail: "the side's thread stopped (it panicked or exited)".into(),
+    }
 }
 
 fn unexpected(side: &str, step: u64) -> CouplerError {
-    CouplerError::Protocol { side: side.into(), step, detail: "the side answered with the wrong message".into() }
+    CouplerError::Protocol {
+        side: side.into(),
+        step,
+        detail: "the side answered with the wrong message".into(),
+    }
 }
 
 /// The fluid side on its own thread.
@@ -63,16 +75,26 @@ impl FluidThread {
             .spawn(move || {
                 for req in req_rx {
                     let r = match req {
-                        FluidRequest::Start(b) => backend.start(&b.0, &b.1, &b.2).map(FluidReply::Exchanged),
-                        FluidRequest::Advance(c) => backend.advance(&c).map(|x| FluidReply::Advanced(Box::new(x))),
-                        FluidRequest::Exchange(b) => backend.exchange(&b.0, &b.1).map(FluidReply::Exchanged),
+                        FluidRequest::Start(b) => {
+                            backend.start(&b.0, &b.1, &b.2).map(FluidReply::Exchanged)
+                        }
+                        FluidRequest::Advance(c) => {
+                            backend.advance(&c).map(|x| FluidReply::Advanced(Box::new(x)))
+                        }
+                        FluidRequest::Exchange(b) => {
+                            backend.exchange(&b.0, &b.1).map(FluidReply::Exchanged)
+                        }
                     };
                     if rep_tx.send(r).is_err() {
                         break;
                     }
                 }
             })
-            .map_err(|e| CouplerError::Protocol { side: "fluid".into(), step: 0, detail: format!("cannot start the thread: {e}") })?;
+            .map_err(|e| CouplerError::Protocol {
+                side: "fluid".into(),
+                step: 0,
+                detail: format!("cannot start the thread: {e}"),
+            })?;
         Ok(Self { grid, tx: Some(tx), rx, join: Some(join), step: 0 })
     }
 
@@ -109,7 +131,10 @@ impl FluidBackend for FluidThread {
         }
     }
 
-    fn advance(&mut self, ctl: &StepControl) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
+    fn advance(
+        &mut self,
+        ctl: &StepControl,
+    ) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
         self.step = ctl.step;
         match self.call(FluidRequest::Advance(ctl.clone()))? {
             FluidReply::Advanced(b) => Ok(*b),
@@ -117,7 +142,11 @@ impl FluidBackend for FluidThread {
         }
     }
 
-    fn exchange(&mut self, kin: &ParticleKinematics, occ: &Occupancy) -> Result<ExchangeReport, CouplerError> {
+    fn exchange(
+        &mut self,
+        kin: &ParticleKinematics,
+        occ: &Occupancy,
+    ) -> Result<ExchangeReport, CouplerError> {
         match self.call(FluidRequest::Exchange(Box::new((kin.clone(), occ.clone()))))? {
             FluidReply::Exchanged(r) => Ok(r),
             FluidReply::Advanced(_) => Err(unexpected("fluid", self.step)),
@@ -145,15 +174,23 @@ impl DemThread {
             .spawn(move || {
                 for req in req_rx {
                     let r = match req {
-                        DemRequest::Start(g) => backend.start(&g).map(|x| DemReply::Started(Box::new(x))),
-                        DemRequest::Advance(b) => backend.advance(&b.0, &b.1).map(|x| DemReply::Advanced(Box::new(x))),
+                        DemRequest::Start(g) => {
+                            backend.start(&g).map(|x| DemReply::Started(Box::new(x)))
+                        }
+                        DemRequest::Advance(b) => {
+                            backend.advance(&b.0, &b.1).map(|x| DemReply::Advanced(Box::new(x)))
+                        }
                     };
                     if rep_tx.send(r).is_err() {
                         break;
                     }
                 }
             })
-            .map_err(|e| CouplerError::Protocol { side: "dem".into(), step: 0, detail: format!("cannot start the thread: {e}") })?;
+            .map_err(|e| CouplerError::Protocol {
+                side: "dem".into(),
+                step: 0,
+                detail: format!("cannot start the thread: {e}"),
+            })?;
         Ok(Self { props, tx: Some(tx), rx, join: Some(join), step: 0 })
     }
 
@@ -178,7 +215,10 @@ impl DemBackend for DemThread {
         self.props.clone()
     }
 
-    fn start(&mut self, grid: &GridDescription) -> Result<(ParticleKinematics, Occupancy), CouplerError> {
+    fn start(
+        &mut self,
+        grid: &GridDescription,
+    ) -> Result<(ParticleKinematics, Occupancy), CouplerError> {
         match self.call(DemRequest::Start(grid.clone()))? {
             DemReply::Started(b) => Ok(*b),
             DemReply::Advanced(_) => Err(unexpected("dem", 0)),

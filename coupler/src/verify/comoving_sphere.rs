@@ -58,7 +58,12 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     };
     let t0 = Instant::now();
     let (f, d) = build(&setup)?;
-    let mut c = Coupling::start(f, d, StepOptions { dt_max_s: 0.25 * h / 0.02, ..Default::default() }, None)?;
+    let mut c = Coupling::start(
+        f,
+        d,
+        StepOptions { dt_max_s: 0.25 * h / 0.02, ..Default::default() },
+        None,
+    )?;
     let speed = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
     let l = n as f64 * h;
     let (mut dv, mut dx, mut du_fluid) = (0.0f64, 0.0f64, 0.0f64);
@@ -83,7 +88,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         for k in 0..dims[2] {
             for j in 0..dims[1] {
                 for i in 0..dims[0] {
-                    let id = crate::exchange::FieldLayout::index(c.fluid().layout(), loc, [i, j, k]);
+                    let id =
+                        crate::exchange::FieldLayout::index(c.fluid().layout(), loc, [i, j, k]);
                     du_fluid = du_fluid.max((st.velocity_m_s.c[a][id] - u[a]).abs() / speed);
                 }
             }
@@ -101,7 +107,14 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         wall_s: wall,
     };
     Ok(vec![
-        check(format!("max |u_p − U|/|U| over {steps} steps (D/Δ = {d_over_h}, {travelled:.1} cells travelled)"), dv, 1e-7, "1"),
+        check(
+            format!(
+                "max |u_p − U|/|U| over {steps} steps (D/Δ = {d_over_h}, {travelled:.1} cells travelled)"
+            ),
+            dv,
+            1e-7,
+            "1",
+        ),
         check("max |x_p − (x₀ + U t)| (periodic)".into(), dx, 1e-7 * h, "m"),
         check("max |ũ − U|/|U| over the fluid at the end".into(), du_fluid, 1e-7, "1"),
     ])

@@ -91,7 +91,9 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         },
         Check {
             case: CASE.into(),
-            metric: format!("largest relative energy excursion (bounded O(dt^2) oscillation), C={courant}"),
+            metric: format!(
+                "largest relative energy excursion (bounded O(dt^2) oscillation), C={courant}"
+            ),
             value: excursion,
             reference: 0.0,
             tolerance: 1e-4,
@@ -101,7 +103,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         },
         Check {
             case: CASE.into(),
-            metric: "most simultaneous contacts (the gas is dense: must be > 1 % of particles)".into(),
+            metric: "most simultaneous contacts (the gas is dense: must be > 1 % of particles)"
+                .into(),
             value: contacts as f64,
             reference: 0.0,
             tolerance: n as f64,

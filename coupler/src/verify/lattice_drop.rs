@@ -39,7 +39,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let (settle_steps, timed_steps, dt) = (30_000u64, 10_000u64, 1.5e-5);
     // LIGGGHTS first: a missing binary fails the case with the install line.
     let t0 = Instant::now();
-    let dir = std::env::temp_dir().join(format!("cosim-lattice-drop-{}-{}", std::process::id(), box_m));
+    let dir =
+        std::env::temp_dir().join(format!("cosim-lattice-drop-{}-{}", std::process::id(), box_m));
     let input = liggghts::lattice_drop_input(box_m, settle_steps, timed_steps, "final.dump")?;
     liggghts::run(&input, &dir, 1)?;
     let atoms = liggghts::read_dump(&dir.join("final.dump"))?;
@@ -50,15 +51,29 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let t1 = Instant::now();
     // LIGGGHTS bounds z by 0.12 m (an atom leaving is lost, which the count check would show);
     // ours is taller so a particle thrown up by the seam comes back instead of failing the run.
-    let world = World::new(Vec3::zeros(), Vec3::new(box_m, 1.0, box_m), [true, false, true], Gravity::earth_minus_y())?
-        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
+    let world = World::new(
+        Vec3::zeros(),
+        Vec3::new(box_m, 1.0, box_m),
+        [true, false, true],
+        Gravity::earth_minus_y(),
+    )?
+    .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
     let mut p = Particles::new();
     for (k, x) in liggghts::lattice_points(box_m).iter().enumerate() {
         p.push_ball(k as u64, 0, liggghts::to_project_axes(x), 0.0025, 1318.0)?;
     }
     let n_ours = p.len();
     let law = ContactLaw::default();
-    let mut dem = Dem::new(world.clone(), law, DemParams { skin_m: Some(0.0005), second_order_damping: false, coulomb_spring_only: true, ..Default::default() })?;
+    let mut dem = Dem::new(
+        world.clone(),
+        law,
+        DemParams {
+            skin_m: Some(0.0005),
+            second_order_damping: false,
+            coulomb_spring_only: true,
+            ..Default::default()
+        },
+    )?;
     let total = settle_steps + timed_steps;
     // LIGGGHTS deletes atoms that leave its box (z > 0.12 m, boundary `f`) when it rebuilds its
     // neighbour lists; the seam throws some out. Do the same every 100 steps.
@@ -79,7 +94,10 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let mut out = vec![
         Check {
             case: CASE.into(),
-            metric: format!("particles created (LIGGGHTS create_atoms finished with {} after losing some)", peer.len()),
+            metric: format!(
+                "particles created (LIGGGHTS create_atoms finished with {} after losing some)",
+                peer.len()
+            ),
             value: n_start as f64,
             reference: liggghts::lattice_points(box_m).len() as f64,
             tolerance: 0.0,
@@ -89,7 +107,9 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         },
         Check {
             case: CASE.into(),
-            metric: format!("particles left in the box after the seam blew {lost} out (ours vs LIGGGHTS)"),
+            metric: format!(
+                "particles left in the box after the seam blew {lost} out (ours vs LIGGGHTS)"
+            ),
             value: n_ours as f64,
             reference: n_peer,
             tolerance: 0.02 * n_peer,
@@ -117,7 +137,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         reference: s_peer.mean_coordination,
         tolerance: 0.02 * s_peer.mean_coordination,
         unit: "contacts/particle".into(),
-        pass: (s_ours.mean_coordination - s_peer.mean_coordination).abs() <= 0.02 * s_peer.mean_coordination,
+        pass: (s_ours.mean_coordination - s_peer.mean_coordination).abs()
+            <= 0.02 * s_peer.mean_coordination,
         wall_s: ours_wall_s,
     });
     let _ = std::fs::remove_dir_all(&dir);

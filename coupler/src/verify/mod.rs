@@ -18,6 +18,7 @@ pub mod rolling;
 pub mod energy;
 pub mod lattice_drop;
 pub mod neutral_sphere;
+pub mod occupancy;
 pub mod comoving_sphere;
 pub mod momentum;
 pub mod tencate;
@@ -109,6 +110,11 @@ pub fn cases() -> Vec<Case> {
             name: "lattice-drop",
             description: "DEM lattice column settling (physics of peers/liggghts/in.lattice_drop) against LIGGGHTS run in the same check: bed height and mean coordination within 2 %",
             run: lattice_drop::run,
+        },
+        Case {
+            name: "occupancy",
+            description: "sphere occupancy: Σ φ Δ³ within 0.5 % of the volume at D/Δ = 4, 8, 16; dragged-sphere force without grid-crossing jumps > 1 %",
+            run: occupancy::run,
         },
         Case {
             name: "neutral-sphere",

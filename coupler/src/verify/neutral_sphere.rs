@@ -29,7 +29,11 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         cells,
         spacing_m: h,
         boundaries: fluid::Boundaries::closed_box(),
-        fluid: fluid::FluidParams { density_kg_m3: 1000.0, kinematic_viscosity_m2_s: 1e-6, ..Default::default() },
+        fluid: fluid::FluidParams {
+            density_kg_m3: 1000.0,
+            kinematic_viscosity_m2_s: 1e-6,
+            ..Default::default()
+        },
         initial_velocity_m_s: [0.0; 3],
         spheres: vec![SphereSpec {
             id: 7,
@@ -55,7 +59,14 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     let spin = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
     let wall = t0.elapsed().as_secs_f64();
-    let fluid_speed = c.fluid().state().velocity_m_s.c.iter().flat_map(|a| a.iter()).fold(0.0f64, |m, x| m.max(x.abs()));
+    let fluid_speed = c
+        .fluid()
+        .state()
+        .velocity_m_s
+        .c
+        .iter()
+        .flat_map(|a| a.iter())
+        .fold(0.0f64, |m, x| m.max(x.abs()));
     Ok(vec![
         Check {
             case: CASE.into(),

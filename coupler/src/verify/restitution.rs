@@ -27,10 +27,19 @@ struct Impact {
 fn impact(e: f64, wall: bool, courant: f64) -> Result<Impact, CouplerError> {
     let (k_n, r, rho, v0) = (1000.0, 0.005, 1318.0, 0.2);
     let law = ContactLaw::from_restitution(k_n, e, 0.0, 0.8)?;
-    let mut world = World::new(Vec3::new(-0.1, -0.1, -0.1), Vec3::new(0.1, 0.1, 0.1), [false; 3], Gravity::Off)?;
+    let mut world = World::new(
+        Vec3::new(-0.1, -0.1, -0.1),
+        Vec3::new(0.1, 0.1, 0.1),
+        [false; 3],
+        Gravity::Off,
+    )?;
     let mut p = Particles::new();
     if wall {
-        world = world.with_wall(Wall::new("plane", Vec3::new(-0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0))?);
+        world = world.with_wall(Wall::new(
+            "plane",
+            Vec3::new(-0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+        )?);
         p.push_ball(0, 0, Vec3::new(r + 0.0007, 0.0, 0.0), r, rho)?;
         p.velocity_m_s[0] = Vec3::new(-v0, 0.0, 0.0);
     } else {

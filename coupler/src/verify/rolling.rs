@@ -27,8 +27,13 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         let t0 = Instant::now();
         let (r, rho, v0, g, k_n) = (0.005, 2500.0, 0.5, 9.81, 1.0e5);
         let law = ContactLaw::from_restitution(k_n, 0.5, mu, 2.0 / 7.0)?;
-        let world = World::new(Vec3::new(-1.0, -0.1, -0.1), Vec3::new(1.0, 0.1, 0.1), [false; 3], Gravity::On { acceleration_m_s2: Vec3::new(0.0, -g, 0.0) })?
-            .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
+        let world = World::new(
+            Vec3::new(-1.0, -0.1, -0.1),
+            Vec3::new(1.0, 0.1, 0.1),
+            [false; 3],
+            Gravity::On { acceleration_m_s2: Vec3::new(0.0, -g, 0.0) },
+        )?
+        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0))?);
         let mut p = Particles::new();
         p.push_ball(0, 0, Vec3::zeros(), r, rho)?;
         let m = p.mass_kg[0];

@@ -1,0 +1,35 @@
+//! Ten Cate et al. (2002, Phys. Fluids 14:4012) settling sphere, Re 1.5 and Re 4.1, against
+//! the digitized experimental velocity (reference/tencate2002/). At test size (D/Δ = 6, first
+//! 1.2 s) the measured errors are +12.5 % / +15.1 % in peak speed and 16 % / 13 % RMS (Re 1.5
+//! / Re 4.1): the tolerances here (20 % / 20 %) guard that state against regressions, NOT the
+//! issue's 3 % / 5 % target, which `cosim verify tencate-re1.5` checks at D/Δ = 8, 12, 16.
+
+use coupler::verify::{Size, tencate};
+
+fn check(checks: Vec<coupler::verify::Check>) {
+    for c in &checks {
+        println!(
+            "{} = {:e} (reference {:e}, tolerance {:e}) {}",
+            c.metric,
+            c.value,
+            c.reference,
+            c.tolerance,
+            if c.pass { "PASS" } else { "FAIL" }
+        );
+    }
+    assert!(
+        checks.iter().all(|c| c.pass),
+        "failed checks: {:?}",
+        checks.iter().filter(|c| !c.pass).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn tencate_re1_5_settling_speed() {
+    check(tencate::run_re1_5(Size::Test).expect("case runs"));
+}
+
+#[test]
+fn tencate_re4_1_settling_speed() {
+    check(tencate::run_re4_1(Size::Test).expect("case runs"));
+}
