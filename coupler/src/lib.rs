@@ -2,20 +2,20 @@
 //! replay, and the library behind the `cosim` program.
 
 pub mod backend;
-pub mod driver;
 pub mod cli;
 pub mod compare;
+pub mod driver;
 pub mod error;
 pub mod exchange;
+pub mod inspect;
 pub mod occupancy;
 pub mod output;
-pub mod inspect;
-pub mod record;
 pub mod progress;
+pub mod record;
 pub mod scene;
+pub mod schema;
 pub mod substep;
 pub mod transport;
-pub mod schema;
 pub mod verify;
 
 pub use error::CouplerError;

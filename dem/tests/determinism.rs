@@ -7,9 +7,14 @@ use dem::bed::{BedSpec, SizeClass, insert_random};
 use dem::{ContactLaw, Dem, DemParams, Gravity, Particles, Vec3, Wall, World};
 
 fn run(threads: usize) -> Particles {
-    let world = World::new(Vec3::zeros(), Vec3::new(0.05, 0.3, 0.05), [true, false, true], Gravity::earth_minus_y())
-        .expect("world")
-        .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0)).expect("wall"));
+    let world = World::new(
+        Vec3::zeros(),
+        Vec3::new(0.05, 0.3, 0.05),
+        [true, false, true],
+        Gravity::earth_minus_y(),
+    )
+    .expect("world")
+    .with_wall(Wall::new("floor", Vec3::zeros(), Vec3::new(0.0, 1.0, 0.0)).expect("wall"));
     let spec = BedSpec {
         classes: vec![
             SizeClass { diameter_m: 0.004, count: 1100, density_kg_m3: 1318.0 },
@@ -41,6 +46,10 @@ fn results_are_bitwise_identical_for_any_thread_count() {
         assert_eq!(a.position_m, b.position_m, "positions differ on {t} threads");
         assert_eq!(a.velocity_m_s, b.velocity_m_s, "velocities differ on {t} threads");
         assert_eq!(a.omega_rad_s, b.omega_rad_s, "spins differ on {t} threads");
-        assert_eq!(a.contacts.force_n(), b.contacts.force_n(), "contact forces differ on {t} threads");
+        assert_eq!(
+            a.contacts.force_n(),
+            b.contacts.force_n(),
+            "contact forces differ on {t} threads"
+        );
     }
 }

@@ -42,7 +42,12 @@ fn rising_series() -> CentroidSeries {
         // class 0 stays at 1 cm, class 1 at 2 cm, class 2 rises from 3 to 6 cm.
         let y2 = 0.03 + 0.03 * t / 10.0 + 1e-3 / 3.0;
         let pos = [0.0, 0.01, 0.0, 0.0, 0.02, 0.0, 0.0, y2, 0.0];
-        let p = Particles { positions_m: &pos, diameters_m: &[0.005, 0.010, 0.015], classes: &[0, 1, 2], velocities_m_s: None };
+        let p = Particles {
+            positions_m: &pos,
+            diameters_m: &[0.005, 0.010, 0.015],
+            classes: &[0, 1, 2],
+            velocities_m_s: None,
+        };
         s.push(t, &p).expect("in order");
     }
     s
@@ -55,7 +60,11 @@ fn csv_round_trips_bit_exactly() {
     let path = dir.join("centroids.csv");
     s.write_csv(&path).expect("write");
     let text = std::fs::read_to_string(&path).expect("read");
-    assert!(text.starts_with("t_s,ybar_m_d5.0mm,ybar_m_d10.0mm,ybar_m_d15.0mm\n"), "{}", &text[..80]);
+    assert!(
+        text.starts_with("t_s,ybar_m_d5.0mm,ybar_m_d10.0mm,ybar_m_d15.0mm\n"),
+        "{}",
+        &text[..80]
+    );
     let back = CentroidSeries::read_csv(&path).expect("parse");
     assert_eq!(back.len(), s.len());
     assert_eq!(back.classes(), s.classes());
@@ -67,7 +76,12 @@ fn csv_round_trips_bit_exactly() {
     }
     // Out-of-order samples are refused.
     let mut s2 = rising_series();
-    let p = Particles { positions_m: &[0.0; 3], diameters_m: &[0.005], classes: &[0], velocities_m_s: None };
+    let p = Particles {
+        positions_m: &[0.0; 3],
+        diameters_m: &[0.005],
+        classes: &[0],
+        velocities_m_s: None,
+    };
     assert!(s2.push(1.0, &p).is_err());
 }
 

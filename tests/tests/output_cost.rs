@@ -7,8 +7,8 @@ mod output_common;
 use std::time::Instant;
 
 use coupler::output::{
-    CentroidSeries, Domain, FilterAxes, FluidFields, Particles, SizeClasses, SnapshotOptions, StressFilter, VtkSeries,
-    write_side_view,
+    CentroidSeries, Domain, FilterAxes, FluidFields, Particles, SizeClasses, SnapshotOptions,
+    StressFilter, VtkSeries, write_side_view,
 };
 use fluid::{Boundaries, FluidState, Grid};
 use output_common::scratch;
@@ -19,14 +19,26 @@ fn writers_cost_at_seed_scene_size() {
     let grid = Grid::new([64, 48, 32], 1.25e-3, [0.0; 3]).expect("grid");
     let b = Boundaries::sheet_flow();
     let mut st = FluidState::at_rest(&grid, 1000.0);
-    st.velocity_m_s.set_from(&grid, |a, p| (a as usize as f64 + 1.0) * (300.0 * p[0]).sin() * (200.0 * p[2]).cos());
+    st.velocity_m_s.set_from(&grid, |a, p| {
+        (a as usize as f64 + 1.0) * (300.0 * p[0]).sin() * (200.0 * p[2]).cos()
+    });
     let classes = SizeClasses::new(&[0.005, 0.010, 0.015]).expect("classes");
     let n = 900;
     let (mut pos, mut d, mut cls) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..n {
-        let c = if i < 770 { 0 } else if i < 873 { 1 } else { 2 };
+        let c = if i < 770 {
+            0
+        } else if i < 873 {
+            1
+        } else {
+            2
+        };
         let f = i as f64;
-        pos.extend_from_slice(&[(f * 0.618_034).fract() * 0.08, (f * 0.414_214).fract() * 0.04, (f * 0.732_051).fract() * 0.04]);
+        pos.extend_from_slice(&[
+            (f * 0.618_034).fract() * 0.08,
+            (f * 0.414_214).fract() * 0.04,
+            (f * 0.732_051).fract() * 0.04,
+        ]);
         d.push(classes.diameters_m[c]);
         cls.push(c);
     }
@@ -37,7 +49,10 @@ fn writers_cost_at_seed_scene_size() {
         for _ in 0..reps {
             f();
         }
-        println!("{label}: {:.2} ms per call (mean of {reps})", t0.elapsed().as_secs_f64() * 1e3 / reps as f64);
+        println!(
+            "{label}: {:.2} ms per call (mean of {reps})",
+            t0.elapsed().as_secs_f64() * 1e3 / reps as f64
+        );
     };
     let mut series = CentroidSeries::new(classes.clone(), 10_000);
     let mut t = 0.0;
@@ -45,11 +60,16 @@ fn writers_cost_at_seed_scene_size() {
         t += 1e-3;
         series.push(t, &p).expect("push");
     });
-    time("CentroidSeries::write_csv (1000 samples)", 5, &mut || series.write_csv(&dir.join("c.csv")).expect("csv"));
-    time("CentroidSeries::write_png 900×600", 5, &mut || series.write_png(&dir.join("c.png"), "centroids", 900, 600).expect("png"));
+    time("CentroidSeries::write_csv (1000 samples)", 5, &mut || {
+        series.write_csv(&dir.join("c.csv")).expect("csv")
+    });
+    time("CentroidSeries::write_png 900×600", 5, &mut || {
+        series.write_png(&dir.join("c.png"), "centroids", 900, 600).expect("png")
+    });
     let domain = Domain::from_grid(&grid);
     time("write_side_view 1000 px wide", 5, &mut || {
-        write_side_view(&dir, 1.0, &p, &classes, &domain, &SnapshotOptions::default()).expect("snapshot");
+        write_side_view(&dir, 1.0, &p, &classes, &domain, &SnapshotOptions::default())
+            .expect("snapshot");
     });
     let mut f = StressFilter::new(&grid, &b, 0.01, FilterAxes::Horizontal).expect("filter");
     time("StressFilter::compute (98 304 cells, 7-cell window)", 5, &mut || {

@@ -24,7 +24,8 @@ fn side_view_draws_discs_by_class_back_to_front() {
     let cls = [0, 0, 1, 2];
     let p = Particles { positions_m: &pos, diameters_m: &d, classes: &cls, velocities_m_s: None };
     let dir = scratch("snapshot");
-    let snap = write_side_view(&dir, 12.5, &p, &classes, &domain, &SnapshotOptions::default()).expect("write");
+    let snap = write_side_view(&dir, 12.5, &p, &classes, &domain, &SnapshotOptions::default())
+        .expect("write");
     assert_eq!(snap.path.file_name().and_then(|n| n.to_str()), Some("snapshot_t0012.5000s.png"));
     let img = Png::read(&snap.path);
     let f = snap.frame;
@@ -50,5 +51,7 @@ fn side_view_draws_discs_by_class_back_to_front() {
     assert_eq!(img.at(x, y), [255, 255, 255], "empty fluid is white");
     // Bad input is an error, not a panic.
     let bad = Particles { classes: &[0, 0, 1, 5], ..p };
-    assert!(write_side_view(&dir, 1.0, &bad, &classes, &domain, &SnapshotOptions::default()).is_err());
+    assert!(
+        write_side_view(&dir, 1.0, &bad, &classes, &domain, &SnapshotOptions::default()).is_err()
+    );
 }

@@ -32,7 +32,8 @@ fn uniform_velocity_gives_zero_stress_whatever_the_density() {
     for k in 0..8 {
         for j in 0..10 {
             for i in 0..12 {
-                rho[grid.index(i, j, k)] = 1000.0 + 318.0 * (((i * 7 + j * 3 + k * 5) % 11) as f64 / 10.0);
+                rho[grid.index(i, j, k)] =
+                    1000.0 + 318.0 * (((i * 7 + j * 3 + k * 5) % 11) as f64 / 10.0);
             }
         }
     }
@@ -81,7 +82,11 @@ fn sinusoidal_modes_match_the_analytic_box_filter() {
             for (m, want) in [(XX, xx), (YY, yy), (XY, xy)] {
                 let got = f.tau(m, i, j, kk);
                 worst = worst.max((got - want).abs() / (a * a));
-                assert!((got - want).abs() < 1e-12 * a * a, "τ_{} at k={kk}: {got} vs {want}", NAMES[m]);
+                assert!(
+                    (got - want).abs() < 1e-12 * a * a,
+                    "τ_{} at k={kk}: {got} vs {want}",
+                    NAMES[m]
+                );
             }
         }
     }
@@ -110,9 +115,19 @@ fn sinusoidal_modes_match_the_analytic_box_filter() {
     let csv = std::fs::read_to_string(&files[0]).expect("csv");
     assert_eq!(csv.lines().count(), 1 + 16 * 6, "header + one row per x–y cell");
     assert!(csv.starts_with("i,j,x_m,y_m,rho_hat_kg_m3,tau_xx_m2_s2,"));
-    let row: Vec<f64> = csv.lines().nth(1 + 5 + 16 * 2).expect("row").split(',').map(|v| v.parse().expect("number")).collect();
+    let row: Vec<f64> = csv
+        .lines()
+        .nth(1 + 5 + 16 * 2)
+        .expect("row")
+        .split(',')
+        .map(|v| v.parse().expect("number"))
+        .collect();
     assert_eq!((row[0], row[1]), (5.0, 2.0));
-    assert_eq!(row[5 + XY].to_bits(), f.slice(XY)[5 + 16 * 2].to_bits(), "CSV holds the slice values");
+    assert_eq!(
+        row[5 + XY].to_bits(),
+        f.slice(XY)[5 + 16 * 2].to_bits(),
+        "CSV holds the slice values"
+    );
     let img = Png::read(&files[1]);
     assert!(files[1].to_string_lossy().contains("tau_xy_t0002.5000s.png"));
     assert_eq!(img.width, 900);
@@ -125,6 +140,7 @@ fn sinusoidal_modes_match_the_analytic_box_filter() {
 #[test]
 fn too_wide_filter_is_an_error() {
     let grid = Grid::new([4, 4, 4], DX, [0.0; 3]).expect("grid");
-    let e = StressFilter::new(&grid, &Boundaries::periodic(), 9e-3, FilterAxes::Horizontal).expect_err("9 cells > 4");
+    let e = StressFilter::new(&grid, &Boundaries::periodic(), 9e-3, FilterAxes::Horizontal)
+        .expect_err("9 cells > 4");
     assert!(e.to_string().contains("narrower"), "{e}");
 }

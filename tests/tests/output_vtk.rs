@@ -45,7 +45,12 @@ fn read(path: &Path) -> serde_json::Value {
         .arg(path)
         .output()
         .expect("python3 must be installed (standard library only) to check the VTK files");
-    assert!(o.status.success(), "{} does not parse: {}", path.display(), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{} does not parse: {}",
+        path.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
     serde_json::from_slice(&o.stdout).expect("reader prints JSON")
 }
 
@@ -97,7 +102,8 @@ fn fluid_and_particle_files_parse_and_pvd_is_valid_after_each_append() {
         assert_eq!(values(&v, "TimeValue"), vec![t]);
         let vel = values(&v, "velocity_m_s");
         assert_eq!(vel.len(), 3 * 24);
-        let (p, rho, phi) = (values(&v, "pressure_pa"), values(&v, "density_kg_m3"), values(&v, "occupancy"));
+        let (p, rho, phi) =
+            (values(&v, "pressure_pa"), values(&v, "density_kg_m3"), values(&v, "occupancy"));
         let mut c = 0;
         for k in 0..2 {
             for j in 0..3 {
@@ -110,7 +116,11 @@ fn fluid_and_particle_files_parse_and_pvd_is_valid_after_each_append() {
                     let vy = 0.5 * (vf(j) + vf(j + 1));
                     let w = 3.0 * x[1];
                     for (q, want) in [u, vy, w].into_iter().enumerate() {
-                        assert!((vel[3 * c + q] - want).abs() < 1e-12, "cell {i},{j},{k} comp {q}: {} vs {want}", vel[3 * c + q]);
+                        assert!(
+                            (vel[3 * c + q] - want).abs() < 1e-12,
+                            "cell {i},{j},{k} comp {q}: {} vs {want}",
+                            vel[3 * c + q]
+                        );
                     }
                     assert_eq!(p[c], (i + 10 * j + 100 * k) as f64);
                     assert_eq!(rho[c], 1000.0 + j as f64);
@@ -131,8 +141,12 @@ fn fluid_and_particle_files_parse_and_pvd_is_valid_after_each_append() {
         // Particles.
         let pos = [0.1, 0.2, 0.3, 0.4, 0.5 + t, 0.6];
         let vel = [1.0, 2.0, 3.0, -1.0, -2.0, -3.0];
-        let parts =
-            Particles { positions_m: &pos, diameters_m: &[0.005, 0.015], classes: &[0, 2], velocities_m_s: Some(&vel) };
+        let parts = Particles {
+            positions_m: &pos,
+            diameters_m: &[0.005, 0.015],
+            classes: &[0, 2],
+            velocities_m_s: Some(&vel),
+        };
         let path = s.write_particles(t, &parts, 3).expect("vtp");
         let v = read(&path);
         assert_eq!(v["type"], "PolyData");
@@ -146,7 +160,10 @@ fn fluid_and_particle_files_parse_and_pvd_is_valid_after_each_append() {
         assert_eq!(values(&v, "offsets"), vec![1.0, 2.0]);
         let pvd = read(s.particles_pvd());
         assert_eq!(pvd["datasets"].as_array().expect("datasets").len(), step + 1);
-        assert_eq!(pvd["datasets"][step]["timestep"].as_str().and_then(|x| x.parse::<f64>().ok()), Some(t));
+        assert_eq!(
+            pvd["datasets"][step]["timestep"].as_str().and_then(|x| x.parse::<f64>().ok()),
+            Some(t)
+        );
     }
     // Time going backwards and wrong lengths are errors, and leave the .pvd as it was.
     let fields = FluidFields::from_state(&st, Some(&occ[..5]));

@@ -291,3 +291,30 @@ impl DemBackend for DemAdapter {
         Ok((kin, self.occ_msg.clone(), diag))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dem_with(gravity: Gravity) -> Result<Dem, CouplerError> {
+        let world = dem::World::new(Vec3::zeros(), Vec3::new(0.1, 0.1, 0.1), [true; 3], gravity)?;
+        Ok(Dem::new(world, dem::ContactLaw::default(), dem::DemParams::default())?)
+    }
+
+    #[test]
+    fn a_coupled_dem_with_gravity_is_refused() -> Result<(), CouplerError> {
+        let mut p = Particles::new();
+        p.push_ball(1, 0, Vec3::new(0.05, 0.05, 0.05), 0.005, 2000.0)?;
+        let e = DemAdapter::new(
+            dem_with(Gravity::earth_minus_y())?,
+            p.clone(),
+            OccupancyParams::default(),
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(e.contains("must not apply gravity"), "{e}");
+        assert!(DemAdapter::new(dem_with(Gravity::Off)?, p, OccupancyParams::default()).is_ok());
+        Ok(())
+    }
+}

@@ -18,8 +18,6 @@ use crate::scene::{self, LoadedScene, summary::SceneSummary, to_dem};
 pub enum StageStatus {
     /// The stage ran to completion.
     Done,
-    /// The scene needs this stage but this build cannot run it yet.
-    NotAvailable,
 }
 
 /// One stage of a run, as written into `summary.json`.
@@ -75,11 +73,6 @@ pub(super) fn run(arg: &str, out: Option<&Path>, quiet: bool) -> Result<Outcome,
             StageStatus::Done => println!(
                 "stage {:<8} done: {} steps, {:.4} s simulated, {:.1} s wall",
                 s.name, s.steps, s.simulated_time_s, s.wall_s
-            ),
-            StageStatus::NotAvailable => println!(
-                "stage {:<8} NOT AVAILABLE in this build: {}",
-                s.name,
-                s.detail.get("reason").and_then(|r| r.as_str()).unwrap_or("")
             ),
         }
     }

@@ -30,7 +30,11 @@ pub fn cell_velocity(
         if out[a.index()].len() != grid.cells() {
             return Err(CouplerError::InvalidInput {
                 what: "cell-velocity scratch".into(),
-                detail: format!("{} values, need {} (Grid::cells)", out[a.index()].len(), grid.cells()),
+                detail: format!(
+                    "{} values, need {} (Grid::cells)",
+                    out[a.index()].len(),
+                    grid.cells()
+                ),
             });
         }
     }
@@ -71,7 +75,12 @@ pub fn cell_velocity(
 
 /// Copies the cell values of a padded cell-centred field (pressure, density) into a compact
 /// array (x fastest). `what` names the field in the error. No allocation.
-pub fn compact_cells(grid: &Grid, what: &str, padded: &[f64], out: &mut [f64]) -> Result<(), CouplerError> {
+pub fn compact_cells(
+    grid: &Grid,
+    what: &str,
+    padded: &[f64],
+    out: &mut [f64],
+) -> Result<(), CouplerError> {
     if padded.len() != grid.len() || out.len() != grid.cells() {
         return Err(CouplerError::InvalidInput {
             what: what.into(),

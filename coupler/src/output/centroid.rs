@@ -16,12 +16,22 @@ use crate::CouplerError;
 
 /// Volume-weighted mean height of each class: `out[c]` = Σ V y / Σ V over class c (NaN if the
 /// class is empty). `sums` is scratch of length 2 · classes. No allocation.
-pub fn centroids(p: &Particles, n_classes: usize, sums: &mut [f64], out: &mut [f64]) -> Result<(), CouplerError> {
+pub fn centroids(
+    p: &Particles,
+    n_classes: usize,
+    sums: &mut [f64],
+    out: &mut [f64],
+) -> Result<(), CouplerError> {
     p.validate(n_classes)?;
     if sums.len() != 2 * n_classes || out.len() != n_classes {
         return Err(CouplerError::InvalidInput {
             what: "centroid buffers".into(),
-            detail: format!("sums {} (need {}), out {} (need {n_classes})", sums.len(), 2 * n_classes, out.len()),
+            detail: format!(
+                "sums {} (need {}), out {} (need {n_classes})",
+                sums.len(),
+                2 * n_classes,
+                out.len()
+            ),
         });
     }
     sums.fill(0.0);
@@ -90,7 +100,10 @@ impl CentroidSeries {
         if !t_s.is_finite() || self.t_s.last().is_some_and(|&l| t_s < l) {
             return Err(CouplerError::InvalidInput {
                 what: "centroid sample time".into(),
-                detail: format!("t = {t_s} s after last sample {:?}; samples must be finite and in time order", self.t_s.last()),
+                detail: format!(
+                    "t = {t_s} s after last sample {:?}; samples must be finite and in time order",
+                    self.t_s.last()
+                ),
             });
         }
         centroids(p, self.classes.len(), &mut self.sums, &mut self.row)?;
@@ -139,7 +152,9 @@ impl CentroidSeries {
             detail,
         };
         let mut lines = text.lines();
-        let header = lines.next().ok_or_else(|| bad(1, "empty file; expected a header `t_s,ybar_m_d…mm,…`".into()))?;
+        let header = lines
+            .next()
+            .ok_or_else(|| bad(1, "empty file; expected a header `t_s,ybar_m_d…mm,…`".into()))?;
         let mut cols = header.split(',');
         if cols.next() != Some("t_s") {
             return Err(bad(1, format!("header `{header}` must start with `t_s`")));
@@ -158,7 +173,10 @@ impl CentroidSeries {
             let vals: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
             let vals = vals.map_err(|e| bad(n + 2, format!("`{line}`: {e}")))?;
             if vals.len() != diameters.len() + 1 {
-                return Err(bad(n + 2, format!("{} values, expected {}", vals.len(), diameters.len() + 1)));
+                return Err(bad(
+                    n + 2,
+                    format!("{} values, expected {}", vals.len(), diameters.len() + 1),
+                ));
             }
             out.t_s.push(vals[0]);
             out.centroid_m.extend_from_slice(&vals[1..]);
@@ -168,7 +186,13 @@ impl CentroidSeries {
 
     /// Line plot like the paper's Fig. 2: time (s) on x, mean height (cm) on y, one line per
     /// class in [`plot::class_colour`], with a legend. Needs at least one sample.
-    pub fn write_png(&self, path: &Path, title: &str, width_px: u32, height_px: u32) -> Result<(), CouplerError> {
+    pub fn write_png(
+        &self,
+        path: &Path,
+        title: &str,
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<(), CouplerError> {
         if self.is_empty() {
             return Err(CouplerError::InvalidInput {
                 what: "centroid plot".into(),
@@ -200,7 +224,8 @@ impl CentroidSeries {
         let mut img = Image::new(width_px, height_px);
         {
             let e = plot::draw_err(path, "centroid plot");
-            let root = BitMapBackend::with_buffer(&mut img.rgb, (width_px, height_px)).into_drawing_area();
+            let root =
+                BitMapBackend::with_buffer(&mut img.rgb, (width_px, height_px)).into_drawing_area();
             root.fill(&WHITE).map_err(&e)?;
             let mut chart = ChartBuilder::on(&root)
                 .caption(title, (FONT, 22))
@@ -230,7 +255,9 @@ impl CentroidSeries {
                     .draw_series(LineSeries::new(pts, colour.stroke_width(3)))
                     .map_err(&e)?
                     .label(self.classes.label(c))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                    });
             }
             chart
                 .configure_series_labels()

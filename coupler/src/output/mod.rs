@@ -7,6 +7,7 @@
 //!   grain-sized box filter (Fig. 3), maps as PNG + CSV.
 //! - [`vtk`]: fluid field as VTK ImageData (.vti), particles as PolyData (.vtp), and .pvd time
 //!   series rewritten at every step.
+//! - [`run_outputs`]: all of the above behind `new` / `observe` / `finish`, for the driver.
 //! - [`cells`]: cell-centred velocity from the MAC faces (shared by [`stress`] and [`vtk`]).
 //! - [`plot`]: the PNG rasterising shared by the figures (plotters into an RGB buffer, embedded
 //!   DejaVu Sans font, PNG encoding).
@@ -19,6 +20,7 @@
 pub mod cells;
 pub mod centroid;
 pub mod plot;
+pub mod run_outputs;
 pub mod snapshot;
 pub mod stress;
 pub mod vtk;
@@ -28,6 +30,7 @@ use std::path::Path;
 use crate::CouplerError;
 
 pub use centroid::CentroidSeries;
+pub use run_outputs::{OutputOptions, RunOutputs};
 pub use snapshot::{Snapshot, SnapshotOptions, write_side_view};
 pub use stress::{FilterAxes, StressFilter};
 pub use vtk::{FluidFields, VtkSeries};
@@ -57,7 +60,10 @@ impl Particles<'_> {
     /// Checks array lengths, finiteness and class indices against `n_classes`.
     pub fn validate(&self, n_classes: usize) -> Result<(), CouplerError> {
         let n = self.len();
-        let bad = |detail: String| CouplerError::InvalidInput { what: "particles for output".into(), detail };
+        let bad = |detail: String| CouplerError::InvalidInput {
+            what: "particles for output".into(),
+            detail,
+        };
         if self.positions_m.len() != 3 * n {
             return Err(bad(format!(
                 "{} position values for {n} diameters; positions must be 3 per particle (x, y, z)",
@@ -65,18 +71,31 @@ impl Particles<'_> {
             )));
         }
         if self.classes.len() != n {
-            return Err(bad(format!("{} classes for {n} diameters; give one class per particle", self.classes.len())));
+            return Err(bad(format!(
+                "{} classes for {n} diameters; give one class per particle",
+                self.classes.len()
+            )));
         }
         if let Some(v) = self.velocities_m_s
             && v.len() != 3 * n
         {
-            return Err(bad(format!("{} velocity values for {n} particles; velocities must be 3 per particle", v.len())));
+            return Err(bad(format!(
+                "{} velocity values for {n} particles; velocities must be 3 per particle",
+                v.len()
+            )));
         }
         if let Some(p) = self.positions_m.iter().position(|x| !x.is_finite()) {
-            return Err(bad(format!("position of particle {} is not finite ({})", p / 3, self.positions_m[p])));
+            return Err(bad(format!(
+                "position of particle {} is not finite ({})",
+                p / 3,
+                self.positions_m[p]
+            )));
         }
         if let Some(p) = self.diameters_m.iter().position(|d| !(d.is_finite() && *d > 0.0)) {
-            return Err(bad(format!("diameter of particle {p} is {} m; it must be finite and > 0", self.diameters_m[p])));
+            return Err(bad(format!(
+                "diameter of particle {p} is {} m; it must be finite and > 0",
+                self.diameters_m[p]
+            )));
         }
         if let Some(p) = self.classes.iter().position(|&c| c >= n_classes) {
             return Err(bad(format!(
@@ -107,7 +126,9 @@ impl SizeClasses {
         if let Some(d) = diameters_m.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
             return Err(CouplerError::InvalidInput {
                 what: "size classes".into(),
-                detail: format!("class diameter {d} m; every class diameter must be finite and > 0"),
+                detail: format!(
+                    "class diameter {d} m; every class diameter must be finite and > 0"
+                ),
             });
         }
         Ok(Self { diameters_m: diameters_m.to_vec() })
@@ -171,7 +192,9 @@ impl Domain {
             if !(l.is_finite() && h.is_finite() && h > l) {
                 return Err(CouplerError::InvalidInput {
                     what: "output domain".into(),
-                    detail: format!("axis {a}: low {l} m, high {h} m; the high corner must exceed the low one"),
+                    detail: format!(
+                        "axis {a}: low {l} m, high {h} m; the high corner must exceed the low one"
+                    ),
                 });
             }
         }
@@ -200,7 +223,11 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CouplerError
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(|source| CouplerError::Io { action: "writing".into(), path: tmp.clone(), source })?;
+    std::fs::write(&tmp, bytes).map_err(|source| CouplerError::Io {
+        action: "writing".into(),
+        path: tmp.clone(),
+        source,
+    })?;
     std::fs::rename(&tmp, path).map_err(|source| CouplerError::Io {
         action: "renaming temporary file onto".into(),
         path: path.to_path_buf(),

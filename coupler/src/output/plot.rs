@@ -28,7 +28,9 @@ pub fn ensure_font(path: &Path) -> Result<(), CouplerError> {
         Err(CouplerError::Output {
             action: "loading the embedded font for".into(),
             path: path.to_path_buf(),
-            detail: "coupler/assets/DejaVuSans.ttf is not a valid font (rebuild from a clean checkout)".into(),
+            detail:
+                "coupler/assets/DejaVuSans.ttf is not a valid font (rebuild from a clean checkout)"
+                    .into(),
         })
     }
 }
@@ -176,7 +178,14 @@ impl Image {
 }
 
 /// Maps a plotters error to [`CouplerError::Output`].
-pub fn draw_err<E: std::fmt::Display>(path: &Path, what: &str) -> impl Fn(E) -> CouplerError + use<E> {
+pub fn draw_err<E: std::fmt::Display>(
+    path: &Path,
+    what: &str,
+) -> impl Fn(E) -> CouplerError + use<E> {
     let (what, path) = (what.to_string(), path.to_path_buf());
-    move |e| CouplerError::Output { action: format!("drawing {what} into"), path: path.clone(), detail: e.to_string() }
+    move |e| CouplerError::Output {
+        action: format!("drawing {what} into"),
+        path: path.clone(),
+        detail: e.to_string(),
+    }
 }

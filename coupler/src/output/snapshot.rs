@@ -68,7 +68,10 @@ pub fn write_side_view(
         });
     }
     if !t_s.is_finite() {
-        return Err(CouplerError::InvalidInput { what: "snapshot time".into(), detail: format!("t = {t_s} s is not finite") });
+        return Err(CouplerError::InvalidInput {
+            what: "snapshot time".into(),
+            detail: format!("t = {t_s} s is not finite"),
+        });
     }
     let path = dir.join(snapshot_name(&opts.prefix, t_s));
     plot::ensure_font(&path)?;
@@ -108,7 +111,8 @@ pub fn write_side_view(
             .draw()
             .map_err(&e)?;
         let (rx, ry) = chart.plotting_area().get_pixel_range();
-        frame = Frame { px_x: (rx.start, rx.end), px_y: (ry.start, ry.end), x: (x0, x1), y: (y0, y1) };
+        frame =
+            Frame { px_x: (rx.start, rx.end), px_y: (ry.start, ry.end), x: (x0, x1), y: (y0, y1) };
         root.present().map_err(&e)?;
     }
     // Back to front: larger z first.
@@ -132,7 +136,14 @@ pub fn write_side_view(
             img.fill_disc(cx, cy, r - 1.0, colour, &frame);
         }
     }
-    img.outline(frame.px_x.0 - 1, frame.px_y.0 - 1, frame.px_x.1 + 1, frame.px_y.1 + 1, 2, [0, 0, 0]);
+    img.outline(
+        frame.px_x.0 - 1,
+        frame.px_y.0 - 1,
+        frame.px_x.1 + 1,
+        frame.px_y.1 + 1,
+        2,
+        [0, 0, 0],
+    );
     img.save_png(&path)?;
     Ok(Snapshot { path, frame })
 }

@@ -79,7 +79,12 @@ pub struct StressFilter {
 impl StressFilter {
     /// A filter of width ≈ `width_m` (rounded to an odd number of cells, at least 1) on the
     /// axes `axes` of `grid`.
-    pub fn new(grid: &Grid, bounds: &Boundaries, width_m: f64, axes: FilterAxes) -> Result<Self, CouplerError> {
+    pub fn new(
+        grid: &Grid,
+        bounds: &Boundaries,
+        width_m: f64,
+        axes: FilterAxes,
+    ) -> Result<Self, CouplerError> {
         grid.validate()?;
         bounds.validate()?;
         if !(width_m.is_finite() && width_m > 0.0) {
@@ -133,13 +138,20 @@ impl StressFilter {
     }
 
     /// Computes ρ̂, ũ and τ from the face velocities (`FaceField::c`) and the padded density.
-    pub fn compute(&mut self, faces: &[Vec<f64>; 3], density_kg_m3: &[f64]) -> Result<(), CouplerError> {
+    pub fn compute(
+        &mut self,
+        faces: &[Vec<f64>; 3],
+        density_kg_m3: &[f64],
+    ) -> Result<(), CouplerError> {
         cell_velocity(&self.grid, &self.bounds, faces, &mut self.u)?;
         compact_cells(&self.grid, "density_kg_m3", density_kg_m3, &mut self.rho)?;
         if let Some(c) = self.rho.iter().position(|r| !(r.is_finite() && *r > 0.0)) {
             return Err(CouplerError::InvalidInput {
                 what: "density_kg_m3".into(),
-                detail: format!("cell {c} has density {}; densities must be finite and > 0", self.rho[c]),
+                detail: format!(
+                    "cell {c} has density {}; densities must be finite and > 0",
+                    self.rho[c]
+                ),
             });
         }
         // ρ̂
@@ -162,7 +174,8 @@ impl StressFilter {
             }
             self.filter_field(FieldSel::Tau(m));
             for c in 0..self.rho.len() {
-                self.tau[m][c] = self.tau[m][c] / self.rho_hat[c] - self.u_tilde[i][c] * self.u_tilde[j][c];
+                self.tau[m][c] =
+                    self.tau[m][c] / self.rho_hat[c] - self.u_tilde[i][c] * self.u_tilde[j][c];
             }
         }
         // Spanwise averages.
@@ -216,20 +229,34 @@ impl StressFilter {
                         for (m, v) in line.iter_mut().enumerate() {
                             *v = f[start + m * st];
                         }
-                        for m in 0..n {
-                            let mut sum = 0.0;
-                            let mut count = 0usize;
-                            for d in 0..=2 * h {
-                                let q = m as isize + d as isize - h as isize;
-                                if periodic {
-                                    sum += line[q.rem_euclid(n as isize) as usize];
-                                    count += 1;
-                                } else if q >= 0 && (q as usize) < n {
-                                    sum += line[q as usize];
-                                    count += 1;
-                                }
+                        // Running window sum: O(n) per line whatever the width.
+                        let (ni, hi) = (n as isize, h as isize);
+                        let at = |q: isize| -> Option<f64> {
+                            if periodic {
+                                Some(line[q.rem_euclid(ni) as usize])
+                            } else if (0..ni).contains(&q) {
+                                Some(line[q as usize])
+                            } else {
+                                None
                             }
-                            f[start + m * st] = sum / count as f64;
+                        };
+                        let (mut sum, mut count) = (0.0, 0usize);
+                        for q in -hi..=hi {
+                            if let Some(v) = at(q) {
+                                sum += v;
+                                count += 1;
+                            }
+                        }
+                        for m in 0..ni {
+                            f[start + m as usize * st] = sum / count as f64;
+                            if let Some(v) = at(m + hi + 1) {
+                                sum += v;
+                                count += 1;
+                            }
+                            if let Some(v) = at(m - hi) {
+                                sum -= v;
+                                count -= 1;
+                            }
                         }
                     }
                 }
@@ -278,7 +305,12 @@ impl StressFilter {
 
     /// Writes, into `dir`, the CSV `tau_t<time>s.csv` and heat maps `tau_<xx|yy|xy>_t<time>s.png`
     /// of the spanwise-averaged slice (call after [`Self::compute`]); returns the paths.
-    pub fn write_maps(&self, dir: &Path, t_s: f64, width_px: u32) -> Result<Vec<PathBuf>, CouplerError> {
+    pub fn write_maps(
+        &self,
+        dir: &Path,
+        t_s: f64,
+        width_px: u32,
+    ) -> Result<Vec<PathBuf>, CouplerError> {
         if !(300..=8000).contains(&width_px) {
             return Err(CouplerError::InvalidInput {
                 what: "stress map width_px".into(),
@@ -297,14 +329,22 @@ impl StressFilter {
     }
 
     /// Heat map of slice component `m` with a symmetric diverging scale ±max|τ| and a colour bar.
-    pub fn write_map(&self, path: &Path, m: usize, t_s: f64, width_px: u32) -> Result<(), CouplerError> {
+    pub fn write_map(
+        &self,
+        path: &Path,
+        m: usize,
+        t_s: f64,
+        width_px: u32,
+    ) -> Result<(), CouplerError> {
         plot::ensure_font(path)?;
         let [nx, ny, _] = self.grid.n;
         let o = self.grid.origin_m;
         let e = self.grid.extent_m();
         let (x0, x1) = (o[0] * 100.0, (o[0] + e[0]) * 100.0);
         let (y0, y1) = (o[1] * 100.0, (o[1] + e[1]) * 100.0);
-        let vmax = self.slice[m].iter().fold(0.0f64, |a, v| if v.is_finite() { a.max(v.abs()) } else { a });
+        let vmax = self.slice[m]
+            .iter()
+            .fold(0.0f64, |a, v| if v.is_finite() { a.max(v.abs()) } else { a });
         let vmax = if vmax > 0.0 { vmax } else { 1.0 };
         const MARGIN: u32 = 12;
         const TOP: u32 = 44;
@@ -322,7 +362,11 @@ impl StressFilter {
             let root = BitMapBackend::with_buffer(&mut img.rgb, (width_px, h)).into_drawing_area();
             root.fill(&WHITE).map_err(&err)?;
             root.draw_text(
-                &format!("τ_{} (m²/s²), spanwise mean, filter {:.2} cm, t = {t_s:.3} s", NAMES[m], self.width_m() * 100.0),
+                &format!(
+                    "τ_{} (m²/s²), spanwise mean, filter {:.2} cm, t = {t_s:.3} s",
+                    NAMES[m],
+                    self.width_m() * 100.0
+                ),
                 &(FONT, 20).into_font().color(&BLACK),
                 (MARGIN as i32 + YL as i32, 10),
             )
@@ -345,7 +389,12 @@ impl StressFilter {
                 .draw()
                 .map_err(&err)?;
             let (rx, ry) = chart.plotting_area().get_pixel_range();
-            map = Frame { px_x: (rx.start, rx.end), px_y: (ry.start, ry.end), x: (x0, x1), y: (y0, y1) };
+            map = Frame {
+                px_x: (rx.start, rx.end),
+                px_y: (ry.start, ry.end),
+                x: (x0, x1),
+                y: (y0, y1),
+            };
             let mut cb = ChartBuilder::on(&right)
                 .margin(MARGIN)
                 .margin_top(TOP)
@@ -358,12 +407,19 @@ impl StressFilter {
             cb.configure_mesh()
                 .disable_mesh()
                 .disable_x_axis()
-                .y_label_formatter(&|v| if v.abs() < 1e-9 * vmax { "0".into() } else { format!("{v:.2e}") })
+                .y_label_formatter(&|v| {
+                    if v.abs() < 1e-9 * vmax { "0".into() } else { format!("{v:.2e}") }
+                })
                 .label_style((FONT, 14))
                 .draw()
                 .map_err(&err)?;
             let (bx, by) = cb.plotting_area().get_pixel_range();
-            bar = Frame { px_x: (bx.start, bx.end), px_y: (by.start, by.end), x: (0.0, 1.0), y: (-vmax, vmax) };
+            bar = Frame {
+                px_x: (bx.start, bx.end),
+                px_y: (by.start, by.end),
+                x: (0.0, 1.0),
+                y: (-vmax, vmax),
+            };
             root.present().map_err(&err)?;
         }
         let (dx_cm, v) = (self.grid.dx_m * 100.0, &self.slice[m]);

@@ -54,7 +54,10 @@ impl Collection {
         text.push_str("<?xml version=\"1.0\"?>\n");
         text.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n");
         for (t, f) in &self.entries {
-            let _ = writeln!(text, "    <DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{f}\"/>");
+            let _ = writeln!(
+                text,
+                "    <DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{f}\"/>"
+            );
         }
         text.push_str("  </Collection>\n</VTKFile>\n");
         super::write_atomic(&self.path, text.as_bytes())
@@ -107,7 +110,10 @@ impl VtkSeries {
         if !t_s.is_finite() || c.entries.last().is_some_and(|e| t_s < e.0) {
             return Err(CouplerError::InvalidInput {
                 what: format!("{what} VTK time"),
-                detail: format!("t = {t_s} s; times must be finite and not decrease (last {:?})", c.entries.last().map(|e| e.0)),
+                detail: format!(
+                    "t = {t_s} s; times must be finite and not decrease (last {:?})",
+                    c.entries.last().map(|e| e.0)
+                ),
             });
         }
         Ok(())
@@ -142,7 +148,13 @@ impl VtkSeries {
 
     /// Writes `fluid_<n>.vti` (cell data: velocity_m_s, pressure_pa, density_kg_m3 and, if
     /// given, occupancy) at time `t_s` and rewrites `fluid.pvd`; returns the file's path.
-    pub fn write_fluid(&mut self, t_s: f64, grid: &Grid, bounds: &Boundaries, f: &FluidFields) -> Result<PathBuf, CouplerError> {
+    pub fn write_fluid(
+        &mut self,
+        t_s: f64,
+        grid: &Grid,
+        bounds: &Boundaries,
+        f: &FluidFields,
+    ) -> Result<PathBuf, CouplerError> {
         Self::check_time(&self.fluid, t_s, "fluid")?;
         grid.validate()?;
         let n = grid.cells();
@@ -171,7 +183,10 @@ impl VtkSeries {
             "  <ImageData WholeExtent=\"0 {nx} 0 {ny} 0 {nz}\" Origin=\"{} {} {}\" Spacing=\"{d} {d} {d}\">",
             o[0], o[1], o[2]
         );
-        let _ = writeln!(self.text, "    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{t_s}</DataArray>\n    </FieldData>");
+        let _ = writeln!(
+            self.text,
+            "    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{t_s}</DataArray>\n    </FieldData>"
+        );
         let _ = writeln!(self.text, "    <Piece Extent=\"0 {nx} 0 {ny} 0 {nz}\">");
         self.text.push_str("      <CellData Vectors=\"velocity_m_s\" Scalars=\"pressure_pa\">\n");
         self.open_array("Float64", "velocity_m_s", 3);
@@ -179,8 +194,11 @@ impl VtkSeries {
         self.push_f64((0..3 * n).map(|q| cu[q % 3][q / 3]));
         self.cell_u = cu;
         self.close_array();
-        let scalars: [(&str, Option<&[f64]>); 3] =
-            [("pressure_pa", Some(f.pressure_pa)), ("density_kg_m3", Some(f.density_kg_m3)), ("occupancy", f.occupancy)];
+        let scalars: [(&str, Option<&[f64]>); 3] = [
+            ("pressure_pa", Some(f.pressure_pa)),
+            ("density_kg_m3", Some(f.density_kg_m3)),
+            ("occupancy", f.occupancy),
+        ];
         for (label, field) in scalars {
             if let Some(field) = field {
                 let mut cs = std::mem::take(&mut self.cell_s);
@@ -201,7 +219,12 @@ impl VtkSeries {
     /// Writes `particles_<n>.vtp` (points with diameter_m, radius_m, class and, if given,
     /// velocity_m_s) at time `t_s` and rewrites `particles.pvd`; returns the file's path.
     /// `n_classes` bounds the class indices.
-    pub fn write_particles(&mut self, t_s: f64, p: &Particles, n_classes: usize) -> Result<PathBuf, CouplerError> {
+    pub fn write_particles(
+        &mut self,
+        t_s: f64,
+        p: &Particles,
+        n_classes: usize,
+    ) -> Result<PathBuf, CouplerError> {
         Self::check_time(&self.particles, t_s, "particle")?;
         p.validate(n_classes)?;
         let n = p.len();
@@ -212,7 +235,10 @@ impl VtkSeries {
         self.text.push_str(
             "<VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <PolyData>\n",
         );
-        let _ = writeln!(self.text, "    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{t_s}</DataArray>\n    </FieldData>");
+        let _ = writeln!(
+            self.text,
+            "    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{t_s}</DataArray>\n    </FieldData>"
+        );
         let _ = writeln!(
             self.text,
             "    <Piece NumberOfPoints=\"{n}\" NumberOfVerts=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">"

@@ -5,9 +5,10 @@
 //! velocity Verlet is symplectic, so the energy error stays bounded (no secular drift). The
 //! drift is measured as the change between the mean energy of the first and last tenths of the
 //! run (which removes the bounded O(Δt²) oscillation while contacts are open); the largest
-//! instantaneous excursion is reported next to it. Sub-step t_c/100 (C = 100): the onset and
-//! release quadrature of the crate makes the event error third order; measured here at 250
-//! spheres × 2e4 steps, the drift is 1.4e-5 at C = 50 and 6.5e-8 at C = 100.
+//! instantaneous excursion is reported next to it. Sub-step t_c/200 (C = 200): the onset and
+//! release quadrature of the crate makes the event error third order; measured here, the drift
+//! is 1.4e-5 at C = 50 and 6.5e-8 at C = 100 (250 spheres × 2e4 steps), and 2.2e-6 at C = 100
+//! for 1000 spheres × 1e5 steps (which cover 4× more contact events), hence C = 200.
 
 use std::time::Instant;
 
@@ -23,8 +24,8 @@ const CASE: &str = "energy";
 pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let t0 = Instant::now();
     let (n, steps, courant) = match size {
-        Size::Test => (250usize, 20_000usize, 100.0),
-        Size::Full => (1000, 100_000, 100.0),
+        Size::Test => (250usize, 20_000usize, 200.0),
+        Size::Full => (1000, 100_000, 200.0),
     };
     // Solid fraction 0.3: box edge from the particle volume.
     let d = 0.005;

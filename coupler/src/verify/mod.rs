@@ -9,18 +9,18 @@ use serde::Serialize;
 use crate::CouplerError;
 
 pub mod channel;
+pub mod comoving_sphere;
+pub mod energy;
+pub mod lattice_drop;
+pub mod momentum;
+pub mod neutral_sphere;
+pub mod occupancy;
 pub mod projection;
+pub mod restitution;
+pub mod rolling;
 pub mod sgs;
 pub mod stokes_layer;
 pub mod taylor_green;
-pub mod restitution;
-pub mod rolling;
-pub mod energy;
-pub mod lattice_drop;
-pub mod neutral_sphere;
-pub mod occupancy;
-pub mod comoving_sphere;
-pub mod momentum;
 pub mod tencate;
 
 /// One measured metric of a verification case against its reference.

@@ -22,11 +22,15 @@ pub struct Png {
 impl Png {
     /// Reads and decodes `path` (panics with the reason if it is not an 8-bit RGB PNG).
     pub fn read(path: &Path) -> Png {
-        let f = std::fs::File::open(path).unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
+        let f =
+            std::fs::File::open(path).unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
         let dec = png::Decoder::new(std::io::BufReader::new(f));
-        let mut r = dec.read_info().unwrap_or_else(|e| panic!("PNG header of {}: {e}", path.display()));
+        let mut r =
+            dec.read_info().unwrap_or_else(|e| panic!("PNG header of {}: {e}", path.display()));
         let mut buf = vec![0; r.output_buffer_size().expect("image size fits in memory")];
-        let info = r.next_frame(&mut buf).unwrap_or_else(|e| panic!("PNG data of {}: {e}", path.display()));
+        let info = r
+            .next_frame(&mut buf)
+            .unwrap_or_else(|e| panic!("PNG data of {}: {e}", path.display()));
         assert_eq!(info.color_type, png::ColorType::Rgb, "{} is RGB", path.display());
         assert_eq!(info.bit_depth, png::BitDepth::Eight, "{} is 8-bit", path.display());
         buf.truncate(info.buffer_size());
