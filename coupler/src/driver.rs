@@ -14,6 +14,7 @@ use crate::backend::fluid::FluidAdapter;
 use crate::backend::{DemBackend, ExchangeReport, FluidBackend, ParticleProperties};
 use crate::exchange::Handover;
 use crate::occupancy::OccupancyParams;
+use crate::output::{OutputOptions, RunOutputs};
 use crate::progress::ProgressSink;
 use crate::record::{Recorder, RecorderOptions, RecorderSender};
 use crate::schema::{
@@ -281,6 +282,8 @@ pub struct RunSummary {
     pub threads: usize,
     /// The log, if recorded.
     pub log: Option<String>,
+    /// Figures written (centroid series CSV/PNG, side-view snapshots).
+    pub figures: Vec<String>,
 }
 
 /// Options of [`run`] that do not come from the scene.
@@ -331,19 +334,21 @@ pub fn run(
         None
     };
     let sender = recorder.as_ref().map(|r| r.sender());
+    let outputs = output_spec(scene, &particles, &opts.out_dir)?;
     let duration = s.coupling.duration_s;
     let t0 = Instant::now();
     progress.begin("coupled run", duration);
     let result = match opts.mode {
         Mode::InProcess => {
-            drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress)
+            drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress, outputs)
         }
         Mode::Thread => {
             let f = FluidThread::spawn(fluid)?;
             let d = DemThread::spawn(dem)?;
-            drive(Coupling::start(f, d, step_opts, sender)?, duration, progress)
+            drive(Coupling::start(f, d, step_opts, sender)?, duration, progress, outputs)
         }
     };
+
     let wall = t0.elapsed().as_secs_f64();
     if let Err(e) = &result
         && let Some(r) = &recorder
@@ -364,7 +369,7 @@ pub fn run(
         Some(r) => Some(r.finish()?.path),
         None => None,
     };
-    let (steps, substeps, t_end, n_particles, last, stages) = result?;
+    let (steps, substeps, t_end, n_particles, last, stages, figures) = result?;
     progress.end(t_end, steps);
     let summary = RunSummary {
         scene: s.name.clone(),
@@ -380,6 +385,7 @@ pub fn run(
         stages,
         threads: rayon::current_num_threads(),
         log,
+        figures: figures.iter().map(|f| f.display().to_string()).collect(),
     };
     if opts.write_summary {
         let path = opts.out_dir.join("summary.json");
@@ -391,15 +397,95 @@ pub fn run(
     Ok(summary)
 }
 
-type DriveResult = (u64, u64, f64, usize, Option<StepRecord>, StageTotals);
+type DriveResult = (u64, u64, f64, usize, Option<StepRecord>, StageTotals, Vec<PathBuf>);
+
+/// What the output writers of a run need besides the particle volumes (which come, in run
+/// order, from the DEM side's properties).
+struct OutputSpec {
+    out_dir: PathBuf,
+    grid: fluid::Grid,
+    bounds: fluid::Boundaries,
+    class_diameters_m: Vec<f64>,
+}
 
 fn drive<F: FluidBackend, D: DemBackend>(
     mut c: Coupling<F, D>,
     duration: f64,
     progress: &mut dyn ProgressSink,
+    spec: Option<OutputSpec>,
 ) -> Result<DriveResult, CouplerError> {
-    let last = c.run_until(duration, progress)?;
-    Ok((c.steps(), c.substeps_total(), c.t_s(), c.properties().ids.len(), last, c.totals().clone()))
+    let mut outputs = match spec {
+        Some(o) => Some(RunOutputs::new(
+            &o.out_dir,
+            &o.grid,
+            &o.bounds,
+            &o.class_diameters_m,
+            c.properties().volume_m3.as_slice(),
+            OutputOptions::default(),
+        )?),
+        None => None,
+    };
+    let mut observe = |c: &Coupling<F, D>| -> Result<(), CouplerError> {
+        if let Some(o) = outputs.as_mut() {
+            let k = c.kinematics();
+            // The fluid fields live on the fluid side (another thread or process): the
+            // particle outputs are written here, the fluid VTK and stress maps are not.
+            o.observe(
+                c.steps(),
+                c.t_s(),
+                k.positions_m.as_slice(),
+                Some(k.velocities_m_s.as_slice()),
+                None,
+            )?;
+        }
+        Ok(())
+    };
+    observe(&c)?;
+    let mut last = None;
+    while c.t_s() < duration * (1.0 - 1e-12) {
+        let dt = c.next_dt(duration)?;
+        last = Some(c.step(dt)?);
+        progress.update(c.t_s(), c.steps());
+        observe(&c)?;
+    }
+    let figures = match outputs.as_mut() {
+        Some(o) => o.finish()?,
+        None => Vec::new(),
+    };
+    Ok((
+        c.steps(),
+        c.substeps_total(),
+        c.t_s(),
+        c.properties().ids.len(),
+        last,
+        c.totals().clone(),
+        figures,
+    ))
+}
+
+/// What the figure and VTK writers of a run need (nothing without particles). Classes are
+/// the scene's bed classes, or the distinct diameters of an explicit list.
+fn output_spec(
+    scene: &crate::scene::LoadedScene,
+    particles: &[crate::scene::types::ParticleSpec],
+    out_dir: &Path,
+) -> Result<Option<OutputSpec>, CouplerError> {
+    if particles.is_empty() {
+        return Ok(None);
+    }
+    let s = &scene.scene;
+    let mut classes: Vec<f64> = match &s.particles.bed {
+        Some(bed) => bed.classes.iter().map(|c| c.diameter_m).collect(),
+        None => particles.iter().map(|p| p.diameter_m).collect(),
+    };
+    classes.sort_by(f64::total_cmp);
+    classes.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs());
+    Ok(Some(OutputSpec {
+        out_dir: out_dir.to_path_buf(),
+        grid: fluid::Grid::new(s.domain.cells.map(|n| n as usize), s.domain.cell_size_m, [0.0; 3])?,
+        bounds: crate::backend::build::scene_boundaries(s),
+        class_diameters_m: classes,
+    }))
 }
 
 fn io_error(path: &Path, e: std::io::Error) -> CouplerError {

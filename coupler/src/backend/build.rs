@@ -125,6 +125,15 @@ fn kind(b: crate::scene::types::Boundary) -> BoundaryKind {
     }
 }
 
+/// The fluid boundaries of a scene's six faces.
+pub fn scene_boundaries(s: &crate::scene::types::Scene) -> Boundaries {
+    let b = &s.domain.boundary;
+    Boundaries {
+        low: [kind(b.x_min), kind(b.y_min), kind(b.z_min)],
+        high: [kind(b.x_max), kind(b.y_max), kind(b.z_max)],
+    }
+}
+
 /// The adapters and step options of a loaded scene with an explicit sphere list.
 pub fn from_scene(
     scene: &crate::scene::LoadedScene,
@@ -148,11 +157,7 @@ pub fn from_scene(
             "false is not supported by the coupled driver yet; set it to true",
         ));
     }
-    let b = &s.domain.boundary;
-    let boundaries = Boundaries {
-        low: [kind(b.x_min), kind(b.y_min), kind(b.z_min)],
-        high: [kind(b.x_max), kind(b.y_max), kind(b.z_max)],
-    };
+    let boundaries = scene_boundaries(s);
     let mut fp = FluidParams {
         density_kg_m3: s.fluid.density_kg_m3,
         kinematic_viscosity_m2_s: s.fluid.viscosity_pa_s / s.fluid.density_kg_m3,
