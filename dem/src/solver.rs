@@ -33,11 +33,26 @@ pub struct DemParams {
     /// LIGGGHTS form lets the dashpot alone exceed μ|F_n| in the first step of a sliding
     /// contact. Default false.
     pub coulomb_spring_only: bool,
+    /// Resolve particle–particle and particle–wall contacts. `false`: no neighbour search and
+    /// no contact forces at all (particles move under gravity and the external load only, and
+    /// pass through each other and the walls); the stable sub-step is then unbounded, so one
+    /// sub-step covers a whole `advance`. Default true.
+    pub contacts: bool,
+    /// Integrate rotation. `false`: torques are ignored and each angular velocity keeps its
+    /// initial value (normally zero). Default true.
+    pub rotation: bool,
 }
 
 impl Default for DemParams {
     fn default() -> Self {
-        Self { skin_m: None, courant: 30.0, second_order_damping: true, coulomb_spring_only: false }
+        Self {
+            skin_m: None,
+            courant: 30.0,
+            second_order_damping: true,
+            coulomb_spring_only: false,
+            contacts: true,
+            rotation: true,
+        }
     }
 }
 
@@ -104,6 +119,10 @@ impl Dem {
 
     /// The stable sub-step of the stiffest law for this particle set (lightest particle).
     pub fn stable_step(&self, p: &Particles) -> StableStep {
+        if !self.params.contacts {
+            let inf = f64::INFINITY;
+            return StableStep { contact_time_s: inf, tangential_time_s: inf, dt_s: inf };
+        }
         let mut m_min = f64::INFINITY;
         let mut r_min = f64::INFINITY;
         let mut i_min = f64::INFINITY;
@@ -163,6 +182,12 @@ impl Dem {
         if n == 0 {
             return Ok(AdvanceReport { sub_steps: n_sub, dt_sub_s: dt, ..Default::default() });
         }
+        if !self.params.contacts {
+            for s in 0..n_sub {
+                self.free_step(p, ext_force_n, ext_torque_n_m, dt, s)?;
+            }
+            return Ok(AdvanceReport { sub_steps: n_sub, dt_sub_s: dt, ..Default::default() });
+        }
         let skin = self.skin(p);
         if !p.contacts.built || p.contacts.n != n || p.contacts.skin_m != skin {
             self.cells.rebuild(p, &self.world, skin)?;
@@ -210,6 +235,55 @@ impl Dem {
         Ok(())
     }
 
+    /// A velocity-Verlet sub-step without contacts: the load is constant over the step, so
+    /// half kick, drift, half kick is one full kick and an exact drift.
+    fn free_step(
+        &self,
+        p: &mut Particles,
+        ext_f: &[Vec3],
+        ext_t: &[Vec3],
+        dt: f64,
+        s: usize,
+    ) -> Result<(), DemError> {
+        let g = self.world.gravity.vector();
+        let ext = self.world.extent_m();
+        let world = &self.world;
+        let rotation = self.params.rotation;
+        let (mass, inertia, shape) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape);
+        let ok = p
+            .position_m
+            .par_chunks_mut(CHUNK)
+            .zip(p.velocity_m_s.par_chunks_mut(CHUNK))
+            .zip(p.omega_rad_s.par_chunks_mut(CHUNK))
+            .zip(p.orientation.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (((xs, vs), ws), qs))| {
+                let mut ok = true;
+                for k in 0..xs.len() {
+                    let i = c * CHUNK + k;
+                    let f = if ext_f.is_empty() { Vec3::zeros() } else { ext_f[i] };
+                    let a = f * (1.0 / mass[i]) + g;
+                    xs[k] += (vs[k] + a * (0.5 * dt)) * dt;
+                    vs[k] += a * dt;
+                    if rotation {
+                        let t = if ext_t.is_empty() { Vec3::zeros() } else { ext_t[i] };
+                        let ball = shape[i].is_ball();
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt);
+                        qs[k] = rotate(&qs[k], &ws[k], dt);
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt);
+                    } else {
+                        qs[k] = rotate(&qs[k], &ws[k], dt);
+                    }
+                    world.wrap(&mut xs[k], &ext);
+                    ok &=
+                        xs[k].iter().chain(vs[k].iter()).chain(ws[k].iter()).all(|v| v.is_finite());
+                }
+                ok
+            })
+            .reduce(|| true, |a, b| a && b);
+        if ok { Ok(()) } else { Err(first_non_finite(p, s)) }
+    }
+
     /// Half kick with the current forces, then drift; returns the largest squared displacement
     /// since the last rebuild (NaN if any state is non-finite).
     fn kick_drift(&self, p: &mut Particles, ext_f: &[Vec3], ext_t: &[Vec3], dt: f64) -> f64 {
@@ -218,6 +292,7 @@ impl Dem {
         let world = &self.world;
         let h = 0.5 * dt;
         let predict = self.params.second_order_damping;
+        let rotation = self.params.rotation;
         let cs = &mut p.contacts;
         let (fc, tc, refp) = (&cs.force, &cs.torque, &cs.ref_pos);
         let (mass, inertia, shape) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape);
@@ -243,7 +318,11 @@ impl Dem {
                     }
                     let dv = (f * (1.0 / mass[i]) + g) * h;
                     vs[k] += dv;
-                    let w_new = kick_omega(&ws[k], &t, &inertia[i], &qs[k], shape[i].is_ball(), h);
+                    let w_new = if rotation {
+                        kick_omega(&ws[k], &t, &inertia[i], &qs[k], shape[i].is_ball(), h)
+                    } else {
+                        ws[k]
+                    };
                     let dw = w_new - ws[k];
                     ws[k] = w_new;
                     if predict {
@@ -354,6 +433,7 @@ impl Dem {
         let nw = walls.len();
         let nws = nw.max(1);
         let wall_law = &self.wall_law;
+        let rotation = self.params.rotation;
         let band = forces::Numerics {
             dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
             spring_only: self.params.coulomb_spring_only,
@@ -451,8 +531,16 @@ impl Dem {
                             tt += ext_t[i];
                         }
                         vs[k] += (ft * (1.0 / mass[i]) + g) * h;
-                        ws[k] =
-                            kick_omega(&ws[k], &tt, &inertia[i], &ori[i], shape[i].is_ball(), h);
+                        if rotation {
+                            ws[k] = kick_omega(
+                                &ws[k],
+                                &tt,
+                                &inertia[i],
+                                &ori[i],
+                                shape[i].is_ball(),
+                                h,
+                            );
+                        }
                     }
                 }
             });

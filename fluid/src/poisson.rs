@@ -208,7 +208,12 @@ impl LineTransform {
                         (LineKind::Dst2 { t }, false) => t.process_dst3_with_scratch(buf, sc),
                         (LineKind::Dct4 { t }, _) => t.process_dct4_with_scratch(buf, sc),
                         (LineKind::Dst4 { t }, _) => t.process_dst4_with_scratch(buf, sc),
-                        (LineKind::Dst1 { t }, _) => t.process_dst1_with_scratch(buf, sc),
+                        (LineKind::Dst1 { t }, _) => {
+                            // rustdct 0.7's FFT-based DST-I (length ≥ 25) reads its scratch as
+                            // zero padding: a reused, dirty scratch corrupts the result.
+                            sc.fill(0.0);
+                            t.process_dst1_with_scratch(buf, sc)
+                        }
                         (LineKind::Periodic { .. }, _) => {}
                     }
                     for m in first..n {

@@ -145,18 +145,6 @@ pub fn from_scene(
         what: what.into(),
         detail: why.into(),
     };
-    if !s.physics.contacts && !particles.is_empty() {
-        return Err(unsupported(
-            "physics.contacts",
-            "false is not supported by the dem backend yet (it always resolves contacts); set it to true",
-        ));
-    }
-    if !s.physics.rotation && !particles.is_empty() {
-        return Err(unsupported(
-            "physics.rotation",
-            "false is not supported by the coupled driver yet; set it to true",
-        ));
-    }
     let boundaries = scene_boundaries(s);
     let mut fp = FluidParams {
         density_kg_m3: s.fluid.density_kg_m3,
@@ -205,7 +193,14 @@ pub fn from_scene(
         initial_velocity_m_s: [0.0; 3],
         spheres,
         law,
-        dem: DemParams { courant: s.coupling.substep_safety_factor, ..DemParams::default() },
+        // physics.contacts = false: no neighbour search or contact forces (one DEM sub-step
+        // per fluid step); physics.rotation = false: torques ignored, ω stays as given.
+        dem: DemParams {
+            courant: s.coupling.substep_safety_factor,
+            contacts: s.physics.contacts,
+            rotation: s.physics.rotation,
+            ..DemParams::default()
+        },
         handover,
         occupancy: OccupancyParams::default(),
         reaction: true,
