@@ -22,26 +22,6 @@ use crate::CouplerError;
 
 const CASE: &str = "channel";
 
-fn check(
-    metric: String,
-    value: f64,
-    reference: f64,
-    tolerance: f64,
-    unit: &str,
-    wall: f64,
-) -> Check {
-    Check {
-        case: CASE.into(),
-        metric,
-        value,
-        reference,
-        tolerance,
-        unit: unit.into(),
-        pass: (value - reference).abs() <= tolerance,
-        wall_s: wall,
-    }
-}
-
 /// Runs the case: 16 cells across at [`Size::Test`], 16 and 32 at [`Size::Full`].
 pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let ns: &[usize] = match size {
@@ -111,8 +91,17 @@ fn poiseuille(ny: usize, viscous: ViscousTreatment, nu: f64) -> Result<Vec<Check
     let wall = t0.elapsed().as_secs_f64();
     let tag = format!("{ny} cells across, nu = {nu:e} m2/s, {viscous:?} viscosity, {steps} steps");
     Ok(vec![
-        check(format!("Poiseuille: max |u − u_exact| / u_max, {tag}"), err, 0.0, 0.005, "1", wall),
-        check(
+        Check::within(
+            CASE,
+            format!("Poiseuille: max |u − u_exact| / u_max, {tag}"),
+            err,
+            0.0,
+            0.005,
+            "1",
+            wall,
+        ),
+        Check::within(
+            CASE,
             format!("Poiseuille: max relative divergence, {tag}"),
             max_div,
             0.0,
@@ -137,7 +126,8 @@ fn free_slip(ny: usize) -> Result<Vec<Check>, CouplerError> {
     let spread = us.iter().fold(0.0_f64, |a, u| a.max((u - mean).abs())) / mean.abs();
     let wall = t0.elapsed().as_secs_f64();
     Ok(vec![
-        check(
+        Check::within(
+            CASE,
             "free-slip: max |u − mean| / mean across the channel".into(),
             spread,
             0.0,
@@ -145,6 +135,14 @@ fn free_slip(ny: usize) -> Result<Vec<Check>, CouplerError> {
             "1",
             wall,
         ),
-        check("free-slip: mean u / (F t / ρ)".into(), mean / expected, 1.0, 1e-10, "1", wall),
+        Check::within(
+            CASE,
+            "free-slip: mean u / (F t / ρ)".into(),
+            mean / expected,
+            1.0,
+            1e-10,
+            "1",
+            wall,
+        ),
     ])
 }

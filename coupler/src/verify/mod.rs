@@ -44,6 +44,30 @@ pub struct Check {
     pub wall_s: f64,
 }
 
+impl Check {
+    /// A check of `case` that passes when |value − reference| ≤ tolerance.
+    pub fn within(
+        case: &str,
+        metric: String,
+        value: f64,
+        reference: f64,
+        tolerance: f64,
+        unit: &str,
+        wall_s: f64,
+    ) -> Check {
+        Check {
+            case: case.into(),
+            metric,
+            value,
+            reference,
+            tolerance,
+            unit: unit.into(),
+            pass: (value - reference).abs() <= tolerance,
+            wall_s,
+        }
+    }
+}
+
 /// Problem size of a verification run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Size {

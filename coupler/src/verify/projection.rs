@@ -20,26 +20,6 @@ use crate::CouplerError;
 
 const CASE: &str = "projection";
 
-fn check(
-    metric: String,
-    value: f64,
-    reference: f64,
-    tolerance: f64,
-    unit: &str,
-    wall: f64,
-) -> Check {
-    Check {
-        case: CASE.into(),
-        metric,
-        value,
-        reference,
-        tolerance,
-        unit: unit.into(),
-        pass: (value - reference).abs() <= tolerance,
-        wall_s: wall,
-    }
-}
-
 fn pseudo(i: usize) -> f64 {
     let x = (i as u64).wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
     ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
@@ -107,7 +87,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         let d = s.project(&mut state, 1e-3)?;
         let label =
             if ratio == 1.0 { "direct (constant density)".to_string() } else { name(solver) };
-        checks.push(check(
+        checks.push(Check::within(CASE,
             format!("max relative divergence after one projection, density ratio {ratio}, {label}, {n}^3"),
             d.divergence_relative,
             0.0,
@@ -144,7 +124,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
             }
             let diff = (num / den).sqrt();
             let tol = if *solver == PressureSolver::DoddFerrante { 0.05 } else { 1e-6 };
-            checks.push(check(
+            checks.push(Check::within(CASE,
                 format!(
                     "relative L2 velocity difference to PCG 1e-13 after {steps} steps, ratio {ratio}, {} ({iters} CG iterations)",
                     name(*solver)
@@ -155,7 +135,8 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
                 "1",
                 *wall,
             ));
-            checks.push(check(
+            checks.push(Check::within(
+                CASE,
                 format!("max relative divergence over the run, ratio {ratio}, {}", name(*solver)),
                 *max_div,
                 0.0,

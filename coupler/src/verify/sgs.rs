@@ -23,26 +23,6 @@ use crate::CouplerError;
 
 const CASE: &str = "sgs";
 
-fn check(
-    metric: String,
-    value: f64,
-    reference: f64,
-    tolerance: f64,
-    unit: &str,
-    wall: f64,
-) -> Check {
-    Check {
-        case: CASE.into(),
-        metric,
-        value,
-        reference,
-        tolerance,
-        unit: unit.into(),
-        pass: (value - reference).abs() <= tolerance,
-        wall_s: wall,
-    }
-}
-
 /// Runs the case.
 pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let mut checks = vec![hand_strain()?, van_driest()?];
@@ -96,7 +76,8 @@ fn hand_strain() -> Result<Check, CouplerError> {
             }
         }
     }
-    Ok(check(
+    Ok(Check::within(
+        CASE,
         "eddy viscosity of a uniform strain field vs (Cs Δ)^2 sqrt(2 S:S), max relative error"
             .into(),
         err,
@@ -139,7 +120,8 @@ fn van_driest() -> Result<Check, CouplerError> {
     let damp = 1.0 - (-yplus / fluid::sgs::VAN_DRIEST_A_PLUS).exp();
     let expected = (cs * grid.dx_m * damp).powi(2) * gamma;
     let got = nu_t[grid.index(1, 0, 1)];
-    Ok(check(
+    Ok(Check::within(
+        CASE,
         format!(
             "van Driest damped eddy viscosity at the first cell (y+ = {yplus:.2}), relative error"
         ),
@@ -198,7 +180,8 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
     let (_, _, ratio_none, _) = tgv_run(n, None)?;
     let wall_none = t1.elapsed().as_secs_f64();
     Ok(vec![
-        check(
+        Check::within(
+            CASE,
             format!(
                 "TGV Re 1600, {n}^3: E(10) with model / E(10) without (< 1: the model dissipates)"
             ),
@@ -208,7 +191,8 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
             "1",
             wall + wall_none,
         ),
-        check(
+        Check::within(
+            CASE,
             format!(
                 "TGV Re 1600, {n}^3, Cs 0.17: steps in which kinetic energy increased (of {steps})"
             ),
@@ -218,7 +202,8 @@ fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
             "steps",
             wall,
         ),
-        check(
+        Check::within(
+            CASE,
             format!(
                 "TGV Re 1600, {n}^3: E(t=10)/E(first step) bounded in (0, 1) (max nu_t/nu = {:.1})",
                 max_nut * 1600.0

@@ -26,26 +26,6 @@ use crate::CouplerError;
 
 const CASE: &str = "stokes-layer";
 
-fn check(
-    metric: String,
-    value: f64,
-    reference: f64,
-    tolerance: f64,
-    unit: &str,
-    wall: f64,
-) -> Check {
-    Check {
-        case: CASE.into(),
-        metric,
-        value,
-        reference,
-        tolerance,
-        unit: unit.into(),
-        pass: (value - reference).abs() <= tolerance,
-        wall_s: wall,
-    }
-}
-
 /// Runs the case: δ/Δ = 8 and 2 periods at [`Size::Test`]; δ/Δ = 8 and 16, 3 periods at Full.
 pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let (resolutions, periods): (&[usize], usize) = match size {
@@ -156,8 +136,17 @@ fn run_one(
         "delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})"
     );
     Ok(vec![
-        check(format!("max amplitude error of u(y) / U, {tag}"), amp_err, 0.0, 0.01, "1", wall),
-        check(
+        Check::within(
+            CASE,
+            format!("max amplitude error of u(y) / U, {tag}"),
+            amp_err,
+            0.0,
+            0.01,
+            "1",
+            wall,
+        ),
+        Check::within(
+            CASE,
             format!("max phase error of u(y) as a fraction of the period, {tag}"),
             phase_err,
             0.0,
@@ -165,7 +154,8 @@ fn run_one(
             "1",
             wall,
         ),
-        check(
+        Check::within(
+            CASE,
             format!("wall-shear phase lead over the free stream, {tag}"),
             lead_deg,
             45.0,
@@ -173,6 +163,14 @@ fn run_one(
             "deg",
             wall,
         ),
-        check(format!("max relative divergence, {tag}"), max_div, 0.0, 1e-10, "1", wall),
+        Check::within(
+            CASE,
+            format!("max relative divergence, {tag}"),
+            max_div,
+            0.0,
+            1e-10,
+            "1",
+            wall,
+        ),
     ])
 }
