@@ -8,19 +8,5 @@ use coupler::verify::{Size, energy};
 #[test]
 fn dense_gas_conserves_energy() {
     let checks = energy::run(Size::Test).expect("case runs");
-    for c in &checks {
-        println!(
-            "{} = {:e} (reference {:e}, tolerance {:e}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    assert!(
-        checks.iter().all(|c| c.pass),
-        "failed checks: {:?}",
-        checks.iter().filter(|c| !c.pass).collect::<Vec<_>>()
-    );
+    tests::assert_all_pass(&checks);
 }

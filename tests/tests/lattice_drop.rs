@@ -9,19 +9,5 @@ use coupler::verify::{Size, lattice_drop};
 fn lattice_drop_agrees_with_liggghts() {
     let checks = lattice_drop::run(Size::Test)
         .expect("case runs (is LIGGGHTS installed? apt-get install -y liggghts)");
-    for c in &checks {
-        println!(
-            "{} = {:e} (reference {:e}, tolerance {:e}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    assert!(
-        checks.iter().all(|c| c.pass),
-        "failed checks: {:?}",
-        checks.iter().filter(|c| !c.pass).collect::<Vec<_>>()
-    );
+    tests::assert_all_pass(&checks);
 }

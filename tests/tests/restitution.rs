@@ -7,19 +7,5 @@ use coupler::verify::{Size, restitution};
 #[test]
 fn restitution_and_contact_time_match_the_formula() {
     let checks = restitution::run(Size::Test).expect("case runs");
-    for c in &checks {
-        println!(
-            "{} = {:e} (reference {:e}, tolerance {:e}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    assert!(
-        checks.iter().all(|c| c.pass),
-        "failed checks: {:?}",
-        checks.iter().filter(|c| !c.pass).collect::<Vec<_>>()
-    );
+    tests::assert_all_pass(&checks);
 }

@@ -7,21 +7,7 @@
 use coupler::verify::{Size, tencate};
 
 fn check(checks: Vec<coupler::verify::Check>) {
-    for c in &checks {
-        println!(
-            "{} = {:e} (reference {:e}, tolerance {:e}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    assert!(
-        checks.iter().all(|c| c.pass),
-        "failed checks: {:?}",
-        checks.iter().filter(|c| !c.pass).collect::<Vec<_>>()
-    );
+    tests::assert_all_pass(&checks);
 }
 
 #[test]
