@@ -5,17 +5,5 @@ use coupler::verify::{Size, channel};
 #[test]
 fn channel_case_passes() {
     let checks = channel::run(Size::Test).expect("case runs");
-    for c in &checks {
-        println!(
-            "{}: {:e} (reference {}, tolerance {} {}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            c.unit,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
-    assert!(failed.is_empty(), "failed checks: {failed:#?}");
+    tests::assert_all_pass(&checks);
 }

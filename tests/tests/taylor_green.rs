@@ -7,17 +7,5 @@ use coupler::verify::{Size, taylor_green};
 #[test]
 fn taylor_green_converges_second_order() {
     let checks = taylor_green::run(Size::Test).expect("case runs");
-    for c in &checks {
-        println!(
-            "{}: {:e} (reference {}, tolerance {} {}) {}",
-            c.metric,
-            c.value,
-            c.reference,
-            c.tolerance,
-            c.unit,
-            if c.pass { "PASS" } else { "FAIL" }
-        );
-    }
-    let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
-    assert!(failed.is_empty(), "failed checks: {failed:#?}");
+    tests::assert_all_pass(&checks);
 }
