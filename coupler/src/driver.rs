@@ -322,13 +322,19 @@ pub fn run(
         let policy = crate::backend::build::record_policy(&s.recording);
         let options = RecorderOptions { policy, ..Default::default() };
         let threads = rayon::current_num_threads();
-        let header = crate::record::LogHeader::standard(
+        let mut header = crate::record::LogHeader::standard(
             opts.mode.name(),
             threads,
             threads,
-            &format!("{policy:?}"),
+            &policy.to_string(),
             Some(scene.text.clone()),
         );
+        header.metadata.insert("handover".into(), opts.handover.name().into());
+        header.particles_json =
+            Some(serde_json::to_string(&particles).map_err(|e| CouplerError::Encode {
+                message: "particles.json".into(),
+                detail: e.to_string(),
+            })?);
         Some(Recorder::start(&log_path, options, &header)?)
     } else {
         None

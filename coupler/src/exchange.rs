@@ -89,6 +89,25 @@ pub enum Handover {
     Source,
 }
 
+impl Handover {
+    /// Name used in log metadata (`overwrite`, `source`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Handover::Overwrite => "overwrite",
+            Handover::Source => "source",
+        }
+    }
+
+    /// Inverse of [`Handover::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "overwrite" => Some(Handover::Overwrite),
+            "source" => Some(Handover::Source),
+            _ => None,
+        }
+    }
+}
+
 /// Per-particle data the exchange needs, flat arrays with 3 values per particle.
 #[derive(Debug, Clone, Copy)]
 pub struct ParticleView<'a> {

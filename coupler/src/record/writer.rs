@@ -23,6 +23,9 @@ use crate::schema::{Channel, MESSAGE_ENCODING, Message, SCHEMA_ENCODING, SCHEMA_
 pub const METADATA_NAME: &str = "cosim";
 /// Name of the scene attachment.
 pub const SCENE_ATTACHMENT: &str = "scene.toml";
+/// Name of the attachment holding the run's initial particles (JSON array of the scene's
+/// `ParticleSpec`), so a log alone is enough to rebuild both backends (`cosim replay`).
+pub const PARTICLES_ATTACHMENT: &str = "particles.json";
 /// MCAP profile string of our logs.
 pub const PROFILE: &str = "cosim";
 
@@ -62,6 +65,8 @@ pub struct LogHeader {
     pub metadata: BTreeMap<String, String>,
     /// The scene file text, attached as [`SCENE_ATTACHMENT`], if there is one.
     pub scene: Option<String>,
+    /// The initial particles as JSON, attached as [`PARTICLES_ATTACHMENT`], if given.
+    pub particles_json: Option<String>,
 }
 
 impl LogHeader {
@@ -79,7 +84,7 @@ impl LogHeader {
         metadata.insert("fluid_threads".to_string(), fluid_threads.to_string());
         metadata.insert("dem_threads".to_string(), dem_threads.to_string());
         metadata.insert("policy".to_string(), policy.to_string());
-        Self { metadata, scene }
+        Self { metadata, scene, particles_json: None }
     }
 }
 
@@ -247,6 +252,17 @@ impl LogWriter {
             };
             let r = self.mcap()?.attach(&a);
             r.map_err(|e| self.err(format!("cannot attach the scene: {}", mcap_err(&e))))?;
+        }
+        if let Some(particles) = &header.particles_json {
+            let a = mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: PARTICLES_ATTACHMENT.to_string(),
+                media_type: "application/json".to_string(),
+                data: std::borrow::Cow::Borrowed(particles.as_bytes()),
+            };
+            let r = self.mcap()?.attach(&a);
+            r.map_err(|e| self.err(format!("cannot attach the particles: {}", mcap_err(&e))))?;
         }
         self.flush()
     }
