@@ -23,6 +23,7 @@ use crate::schema::{
 };
 use crate::substep::{self, SubstepRequest};
 use crate::transport::Mode;
+use crate::transport::process::{DemProcess, FluidProcess, ProcessSpec, RunContext};
 use crate::transport::threads::{DemThread, FluidThread};
 
 /// Time-stepping options of a coupled run.
@@ -291,8 +292,8 @@ pub struct RunSummary {
 pub struct RunOptions {
     /// Output folder (run.mcap, summary.json).
     pub out_dir: PathBuf,
-    /// Transport mode.
-    pub mode: Mode,
+    /// Transport mode; `None` takes the scene's `transport.mode`.
+    pub mode: Option<Mode>,
     /// Handover mode of eqs. 7–8.
     pub handover: Handover,
     /// Write `out_dir/summary.json` (the CLI writes its own, embedding the returned summary).
@@ -314,8 +315,12 @@ pub fn run(
         });
     }
     let particles = scene_particles(scene, &opts.out_dir)?;
-    let (fluid, dem, step_opts) =
-        crate::backend::build::from_scene(scene, &particles, opts.handover)?;
+    let mode = opts.mode.unwrap_or(match s.transport.mode {
+        crate::scene::types::TransportMode::Thread => Mode::Thread,
+        crate::scene::types::TransportMode::Process => Mode::Process,
+    });
+    let (setup, step_opts) =
+        crate::backend::build::setup_from_scene(scene, &particles, opts.handover)?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| io_error(&opts.out_dir, e))?;
     let log_path = opts.out_dir.join("run.mcap");
     let recorder = if s.physics.recording {
@@ -323,18 +328,24 @@ pub fn run(
         let options = RecorderOptions { policy, ..Default::default() };
         let threads = rayon::current_num_threads();
         let mut header = crate::record::LogHeader::standard(
-            opts.mode.name(),
+            mode.name(),
             threads,
             threads,
             &policy.to_string(),
             Some(scene.text.clone()),
         );
         header.metadata.insert("handover".into(), opts.handover.name().into());
-        header.particles_json =
-            Some(serde_json::to_string(&particles).map_err(|e| CouplerError::Encode {
-                message: "particles.json".into(),
-                detail: e.to_string(),
-            })?);
+        for (side, b) in [("fluid", &s.transport.fluid), ("dem", &s.transport.dem)] {
+            let how = match (&b.process, mode) {
+                (Some(cmd), _) => format!("process: {}", cmd.join(" ")),
+                (None, Mode::Process) => format!("process: cosim worker {side}"),
+                (None, m) => format!("{}: built-in", m.name()),
+            };
+            header.metadata.insert(format!("{side}_backend"), how);
+        }
+        header.particles_json = Some(serde_json::to_string(&particles).map_err(|e| {
+            CouplerError::Encode { message: "particles.json".into(), detail: e.to_string() }
+        })?);
         Some(Recorder::start(&log_path, options, &header)?)
     } else {
         None
@@ -344,33 +355,22 @@ pub fn run(
     let duration = s.coupling.duration_s;
     let t0 = Instant::now();
     progress.begin("coupled run", duration);
-    let result = match opts.mode {
-        Mode::InProcess => {
-            drive(Coupling::start(fluid, dem, step_opts, sender)?, duration, progress, outputs)
-        }
-        Mode::Thread => {
-            let f = FluidThread::spawn(fluid)?;
-            let d = DemThread::spawn(dem)?;
-            drive(Coupling::start(f, d, step_opts, sender)?, duration, progress, outputs)
-        }
+    let ctx = RunContext {
+        scene_toml: scene.text.clone(),
+        particles: particles.clone(),
+        handover: opts.handover.name().into(),
     };
+    let result = side_backends(scene, &setup, mode, &ctx, &opts.out_dir).and_then(|(f, d)| {
+        drive(Coupling::start(f, d, step_opts, sender), duration, progress, outputs)
+    });
 
     let wall = t0.elapsed().as_secs_f64();
-    if let Err(e) = &result
+    if let Err((e, step, t_s)) = &result
         && let Some(r) = &recorder
     {
-        let fault = crate::schema::Fault {
-            side: crate::schema::Side::Coupler,
-            step: 0,
-            kind: crate::schema::FaultKind::Backend,
-            detail: e.to_string(),
-            particle: None,
-            cell: None,
-            field: None,
-            value: None,
-        };
-        let _ = r.record(0, 0.0, fault);
+        let _ = r.record(*step, *t_s, fault_of(e, *step));
     }
+    let result = result.map_err(|(e, _, _)| e);
     let log = match recorder {
         Some(r) => Some(r.finish()?.path),
         None => None,
@@ -379,7 +379,7 @@ pub fn run(
     progress.end(t_end, steps);
     let summary = RunSummary {
         scene: s.name.clone(),
-        mode: opts.mode.name().into(),
+        mode: mode.name().into(),
         wall_s: wall,
         steps,
         substeps,
@@ -414,21 +414,118 @@ struct OutputSpec {
     class_diameters_m: Vec<f64>,
 }
 
+/// The two sides of a run, whatever their transport.
+type SideBackends = (Box<dyn FluidBackend>, Box<dyn DemBackend>);
+
+/// A failed run: the error, and the step and time at which it happened (for the fault record).
+type Failure = (CouplerError, u64, f64);
+
+/// The fault record of a run that stopped with `e` during step `step`.
+fn fault_of(e: &CouplerError, step: u64) -> crate::schema::Fault {
+    use crate::schema::{FaultKind, Side};
+    let (side, step, kind) = match e {
+        CouplerError::Peer { side, step, kind, .. } => (*side, *step, *kind),
+        CouplerError::Fluid(_) => (Side::Fluid, step, FaultKind::Backend),
+        CouplerError::Dem(_) => (Side::Dem, step, FaultKind::Backend),
+        CouplerError::Protocol { side, step, .. } => {
+            let side = match side.as_str() {
+                "fluid" => Side::Fluid,
+                "dem" => Side::Dem,
+                _ => Side::Coupler,
+            };
+            (side, *step, FaultKind::Protocol)
+        }
+        _ => (Side::Coupler, step, FaultKind::Backend),
+    };
+    crate::schema::Fault {
+        side,
+        step,
+        kind,
+        detail: e.to_string(),
+        particle: None,
+        cell: None,
+        field: None,
+        value: None,
+    }
+}
+
+/// The two sides of a run as the scene and `mode` ask: built in (on this thread or its own),
+/// or a child process (`cosim worker`, or the scene's `transport.<side>.process` command).
+fn side_backends(
+    scene: &crate::scene::LoadedScene,
+    setup: &crate::backend::build::Setup,
+    mode: Mode,
+    ctx: &RunContext,
+    out_dir: &Path,
+) -> Result<SideBackends, Failure> {
+    let t = &scene.scene.transport;
+    let spec = |side: crate::schema::Side,
+                cmd: &Option<Vec<String>>|
+     -> Result<Option<ProcessSpec>, CouplerError> {
+        let mut spec = match (cmd, mode) {
+            (Some(c), _) => ProcessSpec::new(c.clone()),
+            (None, Mode::Process) => ProcessSpec::worker(side)?,
+            (None, _) => return Ok(None),
+        };
+        if !scene.base_dir.as_os_str().is_empty() {
+            spec.cwd = Some(scene.base_dir.clone());
+        }
+        spec.stderr_log = Some(out_dir.join(format!("{side}.stderr.log")));
+        spec.handshake_timeout_s = t.handshake_timeout_s;
+        spec.step_timeout_s = t.step_timeout_s;
+        Ok(Some(spec))
+    };
+    let at_start = |e: CouplerError| (e, 0, 0.0);
+    let fluid: Box<dyn FluidBackend> =
+        match spec(crate::schema::Side::Fluid, &t.fluid.process).map_err(at_start)? {
+            Some(p) => Box::new(FluidProcess::spawn(&p, ctx).map_err(at_start)?),
+            None => {
+                let f = crate::backend::build::build_fluid(setup).map_err(at_start)?;
+                if mode == Mode::InProcess {
+                    Box::new(f)
+                } else {
+                    Box::new(FluidThread::spawn(f).map_err(at_start)?)
+                }
+            }
+        };
+    let dem: Box<dyn DemBackend> =
+        match spec(crate::schema::Side::Dem, &t.dem.process).map_err(at_start)? {
+            Some(p) => Box::new(DemProcess::spawn(&p, ctx).map_err(at_start)?),
+            None => {
+                let d = crate::backend::build::build_dem(setup).map_err(at_start)?;
+                if mode == Mode::InProcess {
+                    Box::new(d)
+                } else {
+                    Box::new(DemThread::spawn(d).map_err(at_start)?)
+                }
+            }
+        };
+    Ok((fluid, dem))
+}
+
 fn drive<F: FluidBackend, D: DemBackend>(
-    mut c: Coupling<F, D>,
+    c: Result<Coupling<F, D>, CouplerError>,
     duration: f64,
     progress: &mut dyn ProgressSink,
     spec: Option<OutputSpec>,
-) -> Result<DriveResult, CouplerError> {
+) -> Result<DriveResult, Failure> {
+    let mut c = c.map_err(|e| (e, 0, 0.0))?;
+    let at = |c: &Coupling<F, D>| {
+        let (step, t) = (c.steps(), c.t_s());
+        move |e: CouplerError| (e, step, t)
+    };
     let mut outputs = match spec {
-        Some(o) => Some(RunOutputs::new(
-            &o.out_dir,
-            &o.grid,
-            &o.bounds,
-            &o.class_diameters_m,
-            c.properties().volume_m3.as_slice(),
-            OutputOptions::default(),
-        )?),
+        Some(o) => Some(
+            RunOutputs::new(
+                &o.out_dir,
+                &o.grid,
+                &o.bounds,
+                &o.class_diameters_m,
+                c.properties().volume_m3.as_slice(),
+                OutputOptions::default(),
+            )
+            .map_err(at(&c))?,
+        ),
         None => None,
     };
     let mut observe = |c: &Coupling<F, D>| -> Result<(), CouplerError> {
@@ -446,16 +543,16 @@ fn drive<F: FluidBackend, D: DemBackend>(
         }
         Ok(())
     };
-    observe(&c)?;
+    observe(&c).map_err(at(&c))?;
     let mut last = None;
     while c.t_s() < duration * (1.0 - 1e-12) {
-        let dt = c.next_dt(duration)?;
-        last = Some(c.step(dt)?);
+        let dt = c.next_dt(duration).map_err(at(&c))?;
+        last = Some(c.step(dt).map_err(at(&c))?);
         progress.update(c.t_s(), c.steps());
-        observe(&c)?;
+        observe(&c).map_err(at(&c))?;
     }
     let figures = match outputs.as_mut() {
-        Some(o) => o.finish()?,
+        Some(o) => o.finish().map_err(at(&c))?,
         None => Vec::new(),
     };
     Ok((

@@ -30,6 +30,21 @@ pub enum CouplerError {
         /// What happened.
         detail: String,
     },
+    /// A side running as a child process failed: it exited, hung, sent garbage or reported an
+    /// error of its own. The log so far is finalized before this reaches the user.
+    #[error("{side} side ({program}), step {step}: {detail}")]
+    Peer {
+        /// Which side.
+        side: crate::schema::Side,
+        /// The child's command line, as configured.
+        program: String,
+        /// The coupling step of the request that failed (0 before the first step).
+        step: u64,
+        /// What kind of failure.
+        kind: crate::schema::FaultKind,
+        /// What happened, with the timeout or exit status and the child's last stderr lines.
+        detail: String,
+    },
     /// A schema message could not be encoded as JSON.
     #[error("cannot encode {message}: {detail}")]
     Encode {

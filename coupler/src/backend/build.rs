@@ -61,6 +61,11 @@ pub struct Setup {
 
 /// Builds the fluid and DEM adapters. The DEM world has gravity off (the coupled rule).
 pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
+    Ok((build_fluid(s)?, build_dem(s)?))
+}
+
+/// Builds the fluid adapter of `s` alone (the fluid side of a process-mode run).
+pub fn build_fluid(s: &Setup) -> Result<FluidAdapter, CouplerError> {
     let grid = Grid::new(s.cells, s.spacing_m, [0.0; 3])?;
     let solver = FluidSolver::new(grid, s.boundaries, s.fluid.clone())?;
     let mut state = FluidState::at_rest(&grid, s.fluid.density_kg_m3);
@@ -82,8 +87,11 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
             }
         }
     }
-    let fluid = FluidAdapter::new(solver, state, s.handover)?.with_reaction(s.reaction);
+    Ok(FluidAdapter::new(solver, state, s.handover)?.with_reaction(s.reaction))
+}
 
+/// Builds the DEM adapter of `s` alone (the DEM side of a process-mode run).
+pub fn build_dem(s: &Setup) -> Result<DemAdapter, CouplerError> {
     let ext = Vec3::new(s.cells[0] as f64, s.cells[1] as f64, s.cells[2] as f64) * s.spacing_m;
     let periodic = std::array::from_fn(|a| s.boundaries.low[a] == BoundaryKind::Periodic);
     let mut world = World::new(Vec3::zeros(), ext, periodic, Gravity::Off)?;
@@ -112,8 +120,7 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
             Vec3::new(sp.omega_rad_s[0], sp.omega_rad_s[1], sp.omega_rad_s[2]);
     }
     let dem = Dem::new(world, s.law, s.dem)?;
-    let dem = DemAdapter::new(dem, particles, s.occupancy.clone())?;
-    Ok((fluid, dem))
+    DemAdapter::new(dem, particles, s.occupancy.clone())
 }
 
 fn kind(b: crate::scene::types::Boundary) -> BoundaryKind {
@@ -140,6 +147,18 @@ pub fn from_scene(
     particles: &[crate::scene::types::ParticleSpec],
     handover: Handover,
 ) -> Result<(FluidAdapter, DemAdapter, StepOptions), CouplerError> {
+    let (setup, opts) = setup_from_scene(scene, particles, handover)?;
+    let (f, d) = build(&setup)?;
+    Ok((f, d, opts))
+}
+
+/// The build description and step options of a loaded scene with an explicit sphere list
+/// (what [`build_fluid`] and [`build_dem`] take; a process-mode worker builds one side).
+pub fn setup_from_scene(
+    scene: &crate::scene::LoadedScene,
+    particles: &[crate::scene::types::ParticleSpec],
+    handover: Handover,
+) -> Result<(Setup, StepOptions), CouplerError> {
     let s = &scene.scene;
     let unsupported = |what: &str, why: &str| CouplerError::InvalidInput {
         what: what.into(),
@@ -205,7 +224,6 @@ pub fn from_scene(
         occupancy: OccupancyParams::default(),
         reaction: true,
     };
-    let (f, d) = build(&setup)?;
     let substeps = match (s.coupling.substep_policy, s.coupling.substep_count) {
         (crate::scene::types::SubstepPolicy::Fixed, Some(n)) => SubstepRequest::Fixed(n),
         (crate::scene::types::SubstepPolicy::Fixed, None) => {
@@ -218,7 +236,7 @@ pub fn from_scene(
     };
     let opts =
         StepOptions { dt_max_s: s.coupling.dt_max_s, dt_min_s: s.coupling.dt_min_s, substeps };
-    Ok((f, d, opts))
+    Ok((setup, opts))
 }
 
 /// The recorder policy of a scene's `[recording]` table.

@@ -47,6 +47,22 @@ pub enum Command {
         /// No progress display (the summary lines are still printed).
         #[arg(long)]
         quiet: bool,
+        /// How the two sides run (default: the scene's `transport.mode`, else thread):
+        /// `thread` (each side on a thread of this process), `process` (each side in its own
+        /// `cosim worker` child, speaking coupler/PROTOCOL.md over stdin/stdout) or
+        /// `in-process` (both on the driver's thread).
+        #[arg(long, value_enum, value_name = "MODE")]
+        mode: Option<ModeArg>,
+    },
+    /// Serve one side of a coupled run over stdin/stdout (process mode; see PROTOCOL.md).
+    ///
+    /// Started by `cosim run` in process mode, not by hand: it reads the `hello` frame (scene,
+    /// particles), builds the built-in backend of SIDE, and answers requests until `shutdown`.
+    /// Nothing but protocol frames goes to stdout; diagnostics go to stderr.
+    Worker {
+        /// The side to serve.
+        #[arg(value_enum)]
+        side: SideArg,
     },
     /// List the embedded scenes with a one-line description each.
     Scenes,
@@ -155,6 +171,26 @@ pub enum SizeArg {
     Full,
 }
 
+/// `cosim run --mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Each side on its own thread.
+    Thread,
+    /// Each side in its own child process.
+    Process,
+    /// Both sides on the driver's thread.
+    InProcess,
+}
+
+/// `cosim worker SIDE`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SideArg {
+    /// The fluid (LES) side.
+    Fluid,
+    /// The DEM side.
+    Dem,
+}
+
 /// Runs `cosim` with the process arguments and returns its exit code.
 pub fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -175,7 +211,23 @@ pub fn main() -> ExitCode {
 /// Runs one parsed command.
 pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
     match cli.command {
-        Command::Run { scene, out, quiet } => run::run(&scene, out.as_deref(), quiet),
+        Command::Run { scene, out, quiet, mode } => {
+            let mode = mode.map(|m| match m {
+                ModeArg::Thread => crate::transport::Mode::Thread,
+                ModeArg::Process => crate::transport::Mode::Process,
+                ModeArg::InProcess => crate::transport::Mode::InProcess,
+            });
+            run::run(&scene, out.as_deref(), quiet, mode)
+        }
+        Command::Worker { side } => {
+            let side = match side {
+                SideArg::Fluid => crate::schema::Side::Fluid,
+                SideArg::Dem => crate::schema::Side::Dem,
+            };
+            let stdin = std::io::stdin().lock();
+            let stdout = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());
+            crate::transport::worker::serve(side, stdin, stdout).map(|()| Outcome::Ok)
+        }
         Command::Scenes => scenes::list(),
         Command::Scene(SceneCommand::Show { name }) => scenes::show(&name),
         Command::Scene(SceneCommand::Check { scene }) => scenes::check(&scene),

@@ -43,7 +43,12 @@ fn io_err(action: &str, path: &Path) -> impl FnOnce(std::io::Error) -> CouplerEr
 }
 
 /// `cosim run SCENE [--out DIR]`.
-pub(super) fn run(arg: &str, out: Option<&Path>, quiet: bool) -> Result<Outcome, CouplerError> {
+pub(super) fn run(
+    arg: &str,
+    out: Option<&Path>,
+    quiet: bool,
+    mode: Option<crate::transport::Mode>,
+) -> Result<Outcome, CouplerError> {
     let started = Instant::now();
     let loaded = scene::load(arg)?;
     let dir = loaded.output_dir(out);
@@ -64,7 +69,7 @@ pub(super) fn run(arg: &str, out: Option<&Path>, quiet: bool) -> Result<Outcome,
         stages.push(bed_stage(&loaded, &dir, &mut progress)?);
     }
     if loaded.scene.physics.fluid {
-        stages.push(coupled_stage(&loaded, &dir, &mut progress)?);
+        stages.push(coupled_stage(&loaded, &dir, mode, &mut progress)?);
     }
 
     let wall_s = started.elapsed().as_secs_f64();
@@ -157,6 +162,7 @@ fn bed_stage(
 fn coupled_stage(
     l: &LoadedScene,
     _dir: &Path,
+    mode: Option<crate::transport::Mode>,
     progress: &mut dyn ProgressSink,
 ) -> Result<StageReport, CouplerError> {
     // >>> CALL SITE of the coupling driver (issue 5, `coupler::driver`): run the coupled
@@ -164,7 +170,7 @@ fn coupled_stage(
     // `progress`, starting from DIR/bed.csv when the scene generated a bed.
     let opts = crate::driver::RunOptions {
         out_dir: _dir.to_path_buf(),
-        mode: crate::transport::Mode::Thread,
+        mode,
         handover: crate::exchange::Handover::Overwrite,
         write_summary: false,
     };

@@ -42,6 +42,9 @@ pub struct Scene {
     /// What the MCAP log records.
     #[serde(default)]
     pub recording: Recording,
+    /// How the two sides run: threads of this process, or separate processes.
+    #[serde(default)]
+    pub transport: Transport,
     /// Where results are written.
     #[serde(default)]
     pub output: Output,
@@ -484,6 +487,58 @@ pub enum RecordingPolicy {
     EveryN,
     /// The last `flight_steps` steps kept in memory, written when the run faults or ends.
     Flight,
+}
+
+/// How the fluid side and the DEM side run (see `coupler/PROTOCOL.md` for process mode).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Transport {
+    /// "thread": each built-in side on its own thread of this process; "process": each
+    /// built-in side in its own `cosim worker` child process, speaking the protocol over
+    /// stdin/stdout. A side with a `process` command always runs as that child. `cosim run
+    /// --mode` overrides this. Default: "thread".
+    pub mode: TransportMode,
+    /// Seconds to wait for a child's handshake reply before giving up. Default: 30.
+    pub handshake_timeout_s: f64,
+    /// Seconds to wait for a child's reply to one request during the run (one fluid or DEM
+    /// step of the largest scene is well under this). Default: 600.
+    pub step_timeout_s: f64,
+    /// The fluid side's backend. Default: built in.
+    pub fluid: SideBackend,
+    /// The DEM side's backend. Default: built in.
+    pub dem: SideBackend,
+}
+
+impl Default for Transport {
+    fn default() -> Self {
+        Self {
+            mode: TransportMode::Thread,
+            handshake_timeout_s: 30.0,
+            step_timeout_s: 600.0,
+            fluid: SideBackend::default(),
+            dem: SideBackend::default(),
+        }
+    }
+}
+
+/// Transport mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TransportMode {
+    /// Built-in sides on threads.
+    Thread,
+    /// Built-in sides as `cosim worker` child processes.
+    Process,
+}
+
+/// One side's backend.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SideBackend {
+    /// An external backend: the program and its arguments, e.g. `["python3", "my_dem.py"]`,
+    /// run as a child process (working folder: the scene file's folder) that speaks the
+    /// protocol of `coupler/PROTOCOL.md` on stdin/stdout. Default: none (the built-in backend).
+    pub process: Option<Vec<String>>,
 }
 
 /// Output folder.

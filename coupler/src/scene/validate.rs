@@ -365,6 +365,24 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
             c.err("recording.flight_steps", "= 0 is out of range (≥ 1): steps kept in memory");
         }
     }
+    // --- transport
+    let t = &s.transport;
+    c.positive(
+        "transport.handshake_timeout_s",
+        t.handshake_timeout_s,
+        "seconds to wait for a child's handshake",
+    );
+    c.positive("transport.step_timeout_s", t.step_timeout_s, "seconds to wait for a child's reply");
+    for (side, b) in [("fluid", &t.fluid), ("dem", &t.dem)] {
+        if let Some(cmd) = &b.process
+            && cmd.first().is_none_or(|p| p.trim().is_empty())
+        {
+            c.err(
+                &format!("transport.{side}.process"),
+                "is empty; give the program and its arguments, e.g. [\"python3\", \"my_dem.py\"], or leave the key out for the built-in backend",
+            );
+        }
+    }
     if s.output.dir.as_deref() == Some("") {
         c.err("output.dir", "is empty; give a folder or leave the key out for runs/<name>");
     }

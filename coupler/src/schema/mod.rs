@@ -8,6 +8,7 @@
 
 pub mod arrays;
 pub mod foxglove;
+pub mod handshake;
 pub mod messages;
 pub mod real;
 

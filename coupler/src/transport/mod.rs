@@ -1,9 +1,14 @@
 //! Transports between the coupler and the two sides. [`threads`] runs each side on its own
 //! thread behind a proxy that implements the same backend trait, exchanging only schema
-//! messages over crossbeam channels; the in-process mode calls the backends directly. Both
-//! produce bitwise identical results (`tests/tests/thread_determinism.rs`).
+//! messages over crossbeam channels; [`process`] runs a side as a child process speaking the
+//! [`wire`] protocol over stdin/stdout ([`worker`] is the child's end, `cosim worker`); the
+//! in-process mode calls the backends directly. All give bitwise identical results
+//! (`tests/tests/thread_determinism.rs`, `tests/tests/process_transport.rs`).
 
+pub mod process;
 pub mod threads;
+pub mod wire;
+pub mod worker;
 
 /// How the two sides are run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -14,6 +19,8 @@ pub enum Mode {
     /// Each side on its own thread, messages over channels (default).
     #[default]
     Thread,
+    /// Each side in its own child process (`cosim worker`, or the scene's command).
+    Process,
 }
 
 impl Mode {
@@ -22,6 +29,7 @@ impl Mode {
         match self {
             Mode::InProcess => "in_process",
             Mode::Thread => "thread",
+            Mode::Process => "process",
         }
     }
 }

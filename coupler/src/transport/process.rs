@@ -1,0 +1,501 @@
+//! Process transport: a side runs as a child process that speaks the [`wire`] protocol on its
+//! stdin and stdout; [`FluidProcess`] and [`DemProcess`] are proxies implementing the backend
+//! traits, so the driver's loop is the same as in thread mode.
+//!
+//! A reader thread turns the child's stdout into frames, so every reply is awaited with a
+//! timeout; a second thread keeps the last lines of the child's stderr (and copies them to a
+//! file in the run folder) for the error message when the child dies. A child that exits, hangs
+//! past its timeout or sends something that is not a frame becomes a [`CouplerError::Peer`]
+//! naming the side, the command, the step and the cause; the child is then stopped.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+
+use super::wire::{self, Frame};
+use crate::CouplerError;
+use crate::backend::{
+    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
+};
+use crate::schema::{
+    DemDiagnostics, FaultKind, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics,
+    SCHEMA_VERSION, Side, StepControl,
+};
+
+/// Lines of a child's stderr kept for error messages.
+const STDERR_TAIL_LINES: usize = 20;
+
+/// How to start one side as a child process.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProcessSpec {
+    /// Program and arguments.
+    pub command: Vec<String>,
+    /// Working folder of the child (default: the coupler's).
+    pub cwd: Option<PathBuf>,
+    /// File the child's stderr is copied to (default: none, only kept in memory).
+    pub stderr_log: Option<PathBuf>,
+    /// Longest wait for the handshake reply, s. Default 30.
+    pub handshake_timeout_s: f64,
+    /// Longest wait for any other reply, s. Default 600.
+    pub step_timeout_s: f64,
+}
+
+impl ProcessSpec {
+    /// A spec for `command` with the default timeouts and no stderr file.
+    pub fn new(command: Vec<String>) -> Self {
+        Self {
+            command,
+            cwd: None,
+            stderr_log: None,
+            handshake_timeout_s: 30.0,
+            step_timeout_s: 600.0,
+        }
+    }
+
+    /// `cosim worker <side>` of this very executable.
+    pub fn worker(side: Side) -> Result<Self, CouplerError> {
+        let exe = std::env::current_exe().map_err(|e| CouplerError::Protocol {
+            side: side.to_string(),
+            step: 0,
+            detail: format!("cannot find this program to start `cosim worker {side}`: {e}"),
+        })?;
+        Ok(Self::new(vec![exe.display().to_string(), "worker".into(), side.to_string()]))
+    }
+}
+
+/// What the coupler tells a child in its `hello` frame.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    /// The scene text of the run.
+    pub scene_toml: String,
+    /// The initial particles.
+    pub particles: Vec<crate::scene::types::ParticleSpec>,
+    /// Handover mode name ("overwrite" or "source").
+    pub handover: String,
+}
+
+enum ReadEvent {
+    Line(Vec<u8>),
+    Eof,
+    Failed(std::io::Error),
+}
+
+/// One child process speaking the protocol.
+struct ChildSide {
+    side: Side,
+    program: String,
+    child: Child,
+    stdin: Option<BufWriter<ChildStdin>>,
+    lines: Receiver<ReadEvent>,
+    stderr_tail: Arc<Mutex<VecDeque<String>>>,
+    step_timeout: Duration,
+    step: u64,
+    failed: bool,
+}
+
+fn timeout(seconds: f64) -> Duration {
+    Duration::try_from_secs_f64(seconds).unwrap_or(Duration::from_secs(600))
+}
+
+impl ChildSide {
+    fn spawn(side: Side, spec: &ProcessSpec) -> Result<Self, CouplerError> {
+        let program = spec.command.join(" ");
+        let fail = |detail: String| CouplerError::Peer {
+            side,
+            program: program.clone(),
+            step: 0,
+            kind: FaultKind::PeerExited,
+            detail,
+        };
+        let Some((exe, args)) = spec.command.split_first() else {
+            return Err(fail("the command is empty; name the program to run".into()));
+        };
+        let mut cmd = Command::new(exe);
+        cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        if let Some(d) = &spec.cwd {
+            cmd.current_dir(d);
+        }
+        let mut child = cmd.spawn().map_err(|e| {
+            fail(format!("cannot start it: {e} (check the program exists and is executable)"))
+        })?;
+        let stdin = child.stdin.take().map(|s| BufWriter::with_capacity(1 << 20, s));
+        let (Some(stdout), Some(stderr)) = (child.stdout.take(), child.stderr.take()) else {
+            let _ = child.kill();
+            return Err(fail("its stdout/stderr pipes could not be opened".into()));
+        };
+        let (tx, lines) = bounded(2);
+        let name = format!("cosim-{side}-reader");
+        let reader = std::thread::Builder::new().name(name).spawn(move || {
+            let mut r = BufReader::with_capacity(1 << 20, stdout);
+            loop {
+                let mut buf = Vec::new();
+                let ev = match wire::read_line(&mut r, &mut buf) {
+                    Ok(true) => ReadEvent::Line(buf),
+                    Ok(false) => ReadEvent::Eof,
+                    Err(e) => ReadEvent::Failed(e),
+                };
+                let stop = !matches!(ev, ReadEvent::Line(_));
+                if tx.send(ev).is_err() || stop {
+                    break;
+                }
+            }
+        });
+        let stderr_tail = Arc::new(Mutex::new(VecDeque::new()));
+        let tail = stderr_tail.clone();
+        let mut file = spec.stderr_log.as_ref().and_then(|p| std::fs::File::create(p).ok());
+        let name = format!("cosim-{side}-stderr");
+        let errs = std::thread::Builder::new().name(name).spawn(move || {
+            for line in BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                if let Some(f) = file.as_mut() {
+                    let _ = writeln!(f, "{line}");
+                }
+                if let Ok(mut t) = tail.lock() {
+                    if t.len() == STDERR_TAIL_LINES {
+                        t.pop_front();
+                    }
+                    t.push_back(line);
+                }
+            }
+        });
+        if reader.is_err() || errs.is_err() {
+            let _ = child.kill();
+            return Err(fail("cannot start the threads that read its output".into()));
+        }
+        Ok(Self {
+            side,
+            program,
+            child,
+            stdin,
+            lines,
+            stderr_tail,
+            step_timeout: timeout(spec.step_timeout_s),
+            step: 0,
+            failed: false,
+        })
+    }
+
+    fn error(&mut self, kind: FaultKind, detail: String) -> CouplerError {
+        self.failed = true;
+        CouplerError::Peer {
+            side: self.side,
+            program: self.program.clone(),
+            step: self.step,
+            kind,
+            detail,
+        }
+    }
+
+    fn stderr_lines(&self) -> String {
+        // Give the stderr thread a moment to read what a dying child wrote last.
+        std::thread::sleep(Duration::from_millis(50));
+        let t = self.stderr_tail.lock().map(|t| t.iter().cloned().collect::<Vec<_>>());
+        match t {
+            Ok(lines) if !lines.is_empty() => {
+                format!("; its last stderr lines:\n    {}", lines.join("\n    "))
+            }
+            _ => "; it wrote nothing on stderr".into(),
+        }
+    }
+
+    /// Waits up to 5 s for the child to exit after it closed its stdout, and describes how.
+    fn exit_status(&mut self) -> String {
+        let t0 = Instant::now();
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(st)) => return describe_status(st),
+                Ok(None) if t0.elapsed() < Duration::from_secs(5) => {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Ok(None) => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    return "closed its stdout but did not exit; it was killed".into();
+                }
+                Err(e) => return format!("its status cannot be read: {e}"),
+            }
+        }
+    }
+
+    fn send(&mut self, frame: &Frame) -> Result<(), CouplerError> {
+        if self.failed {
+            return Err(self.error(FaultKind::PeerExited, "the child already failed".into()));
+        }
+        let r = match self.stdin.as_mut() {
+            Some(w) => wire::write_frame(w, frame),
+            None => Err(std::io::Error::other("stdin closed")),
+        };
+        if let Err(e) = r {
+            let status = self.exit_status();
+            let tail = self.stderr_lines();
+            return Err(self.error(
+                FaultKind::PeerExited,
+                format!("cannot send `{}` ({e}): the child {status}{tail}", frame.kind()),
+            ));
+        }
+        Ok(())
+    }
+
+    fn recv(&mut self, request: &str, wait: Duration) -> Result<Frame, CouplerError> {
+        let ev = match self.lines.recv_timeout(wait) {
+            Ok(ev) => ev,
+            Err(RecvTimeoutError::Timeout) => {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                let tail = self.stderr_lines();
+                return Err(self.error(
+                    FaultKind::Timeout,
+                    format!(
+                        "no reply to `{request}` within {:.0} s (transport.step_timeout_s or \
+                         handshake_timeout_s in the scene); the child was stopped{tail}",
+                        wait.as_secs_f64()
+                    ),
+                ));
+            }
+            Err(RecvTimeoutError::Disconnected) => ReadEvent::Eof,
+        };
+        match ev {
+            ReadEvent::Line(line) => match wire::decode(&line) {
+                Ok(Frame::Error { step, detail }) => {
+                    self.step = self.step.max(step);
+                    Err(self.error(FaultKind::Backend, format!("it reported: {detail}")))
+                }
+                Ok(f) => Ok(f),
+                Err(e) => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    Err(self.error(
+                        FaultKind::Protocol,
+                        format!("its reply to `{request}` is {e}; the child was stopped"),
+                    ))
+                }
+            },
+            ReadEvent::Eof => {
+                let status = self.exit_status();
+                let tail = self.stderr_lines();
+                Err(self.error(
+                    FaultKind::PeerExited,
+                    format!("the child {status} before replying to `{request}`{tail}"),
+                ))
+            }
+            ReadEvent::Failed(e) => {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                Err(self.error(
+                    FaultKind::Protocol,
+                    format!("reading its reply to `{request}` failed: {e}; the child was stopped"),
+                ))
+            }
+        }
+    }
+
+    fn call(&mut self, frame: &Frame) -> Result<Frame, CouplerError> {
+        self.send(frame)?;
+        self.recv(frame.kind(), self.step_timeout)
+    }
+
+    fn unexpected(&mut self, request: &str, got: &Frame, expected: &str) -> CouplerError {
+        self.error(
+            FaultKind::Protocol,
+            format!(
+                "it answered `{request}` with `{}`; the protocol expects `{expected}`",
+                got.kind()
+            ),
+        )
+    }
+
+    /// Sends `hello` and waits for `welcome`; checks the role and the schema version.
+    fn handshake(
+        &mut self,
+        ctx: &RunContext,
+        spec: &ProcessSpec,
+    ) -> Result<(Option<GridDescription>, Option<ParticleProperties>), CouplerError> {
+        let hello = Frame::Hello {
+            schema_version: SCHEMA_VERSION.into(),
+            side: self.side,
+            scene_toml: ctx.scene_toml.clone(),
+            particles: ctx.particles.clone(),
+            handover: ctx.handover.clone(),
+        };
+        self.send(&hello)?;
+        match self.recv("hello", timeout(spec.handshake_timeout_s))? {
+            Frame::Welcome { hello, grid, properties } => {
+                if hello.side != self.side {
+                    return Err(self.error(
+                        FaultKind::Protocol,
+                        format!(
+                            "it introduced itself as the {} side; it was started as the {} side",
+                            hello.side, self.side
+                        ),
+                    ));
+                }
+                if let Err(e) = crate::schema::check_compatible(self.side, &hello.schema_version) {
+                    return Err(self.error(FaultKind::Protocol, e.to_string()));
+                }
+                Ok((grid, properties))
+            }
+            other => Err(self.unexpected("hello", &other, "welcome")),
+        }
+    }
+}
+
+fn describe_status(st: std::process::ExitStatus) -> String {
+    if let Some(code) = st.code() {
+        return format!("exited with status {code}");
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        if let Some(sig) = st.signal() {
+            return format!("was killed by signal {sig}");
+        }
+    }
+    format!("ended ({st})")
+}
+
+impl Drop for ChildSide {
+    fn drop(&mut self) {
+        if !self.failed
+            && let Some(mut w) = self.stdin.take()
+            && wire::write_frame(&mut w, &Frame::Shutdown {}).is_ok()
+        {
+            // A well-behaved child answers `bye` and exits; give it a moment.
+            let _ = self.lines.recv_timeout(Duration::from_secs(5));
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(2) {
+                if let Ok(Some(_)) = self.child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        self.stdin = None;
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The fluid side in a child process.
+pub struct FluidProcess {
+    child: ChildSide,
+    grid: GridDescription,
+}
+
+impl FluidProcess {
+    /// Starts the child and does the handshake (it must send the grid in its `welcome`).
+    pub fn spawn(spec: &ProcessSpec, ctx: &RunContext) -> Result<Self, CouplerError> {
+        let mut child = ChildSide::spawn(Side::Fluid, spec)?;
+        let (grid, _) = child.handshake(ctx, spec)?;
+        let Some(grid) = grid else {
+            return Err(child.error(
+                FaultKind::Protocol,
+                "its `welcome` has no `grid`; the fluid side must send its grid".into(),
+            ));
+        };
+        Ok(Self { child, grid })
+    }
+
+    fn exchanged(&mut self, req: &Frame) -> Result<ExchangeReport, CouplerError> {
+        match self.child.call(req)? {
+            Frame::Exchanged { report } => Ok(report),
+            other => Err(self.child.unexpected(req.kind(), &other, "exchanged")),
+        }
+    }
+}
+
+impl FluidBackend for FluidProcess {
+    fn grid(&self) -> GridDescription {
+        self.grid.clone()
+    }
+
+    fn start(
+        &mut self,
+        props: &ParticleProperties,
+        kin: &ParticleKinematics,
+        occ: &Occupancy,
+    ) -> Result<ExchangeReport, CouplerError> {
+        self.exchanged(&Frame::StartFluid {
+            properties: props.clone(),
+            kinematics: kin.clone(),
+            occupancy: occ.clone(),
+        })
+    }
+
+    fn advance(
+        &mut self,
+        ctl: &StepControl,
+    ) -> Result<(HydroLoads, FluidDiagnostics), CouplerError> {
+        self.child.step = ctl.step;
+        let req = Frame::AdvanceFluid { control: ctl.clone() };
+        match self.child.call(&req)? {
+            Frame::FluidAdvanced { loads, diagnostics } => Ok((loads, diagnostics)),
+            other => Err(self.child.unexpected(req.kind(), &other, "fluid_advanced")),
+        }
+    }
+
+    fn exchange(
+        &mut self,
+        kin: &ParticleKinematics,
+        occ: &Occupancy,
+    ) -> Result<ExchangeReport, CouplerError> {
+        self.exchanged(&Frame::Exchange { kinematics: kin.clone(), occupancy: occ.clone() })
+    }
+}
+
+/// The DEM side in a child process.
+pub struct DemProcess {
+    child: ChildSide,
+    props: ParticleProperties,
+}
+
+impl DemProcess {
+    /// Starts the child and does the handshake (it must send the particle properties).
+    pub fn spawn(spec: &ProcessSpec, ctx: &RunContext) -> Result<Self, CouplerError> {
+        let mut child = ChildSide::spawn(Side::Dem, spec)?;
+        let (_, props) = child.handshake(ctx, spec)?;
+        let Some(props) = props else {
+            return Err(child.error(
+                FaultKind::Protocol,
+                "its `welcome` has no `properties`; the DEM side must send them".into(),
+            ));
+        };
+        Ok(Self { child, props })
+    }
+}
+
+impl DemBackend for DemProcess {
+    fn properties(&self) -> ParticleProperties {
+        self.props.clone()
+    }
+
+    fn start(
+        &mut self,
+        grid: &GridDescription,
+    ) -> Result<(ParticleKinematics, Occupancy), CouplerError> {
+        let req = Frame::StartDem { grid: grid.clone() };
+        match self.child.call(&req)? {
+            Frame::DemStarted { kinematics, occupancy } => Ok((kinematics, occupancy)),
+            other => Err(self.child.unexpected(req.kind(), &other, "dem_started")),
+        }
+    }
+
+    fn advance(
+        &mut self,
+        ctl: &StepControl,
+        loads: &HydroLoads,
+    ) -> Result<(ParticleKinematics, Occupancy, DemDiagnostics), CouplerError> {
+        self.child.step = ctl.step;
+        let req = Frame::AdvanceDem { control: ctl.clone(), loads: loads.clone() };
+        match self.child.call(&req)? {
+            Frame::DemAdvanced { kinematics, occupancy, diagnostics } => {
+                Ok((kinematics, occupancy, diagnostics))
+            }
+            other => Err(self.child.unexpected(req.kind(), &other, "dem_advanced")),
+        }
+    }
+}

@@ -1,0 +1,232 @@
+//! The process protocol's frames: one JSON object per line on a child's stdin and stdout.
+//!
+//! Every frame is a JSON object with a `"type"` field naming it, terminated by one `\n`
+//! (JSON Lines; the JSON itself never contains a raw newline). The payloads are the schema
+//! messages of [`crate::schema`] (bulk arrays as base64 of little-endian bytes, so a frame
+//! carries every bit and thread and process runs are bitwise identical). The order of frames
+//! in a run is in `coupler/PROTOCOL.md`; [`frame_schema`] is the JSON Schema of a frame.
+
+use std::io::{BufRead, Write};
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::CouplerError;
+use crate::schema::handshake::{ExchangeReport, GridDescription, ParticleProperties};
+use crate::schema::{
+    DemDiagnostics, FluidDiagnostics, Hello, HydroLoads, Occupancy, ParticleKinematics, Side,
+    StepControl,
+};
+
+/// Frames are refused above this many bytes (a corrupt stream must not exhaust memory).
+pub const MAX_FRAME_BYTES: usize = 1 << 30;
+
+/// One frame of the protocol. Requests go from the coupler to a side; replies come back.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Frame {
+    /// Coupler → side, first frame: who the side is to be, and the run it takes part in.
+    Hello {
+        /// Schema version the coupler speaks.
+        schema_version: String,
+        /// The role asked of the child.
+        side: Side,
+        /// The scene file text (TOML) of the run.
+        scene_toml: String,
+        /// The run's initial particles (the scene's explicit list, or the generated bed).
+        particles: Vec<crate::scene::types::ParticleSpec>,
+        /// Handover mode of eqs. 7–8: "overwrite" or "source".
+        handover: String,
+    },
+    /// Side → coupler, reply to `hello`: the side's identity, and its handshake data (the
+    /// fluid side sends `grid`, the DEM side sends `properties`).
+    Welcome {
+        /// Who answers, and its schema version.
+        hello: Hello,
+        /// The fluid grid (fluid side).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        grid: Option<GridDescription>,
+        /// The static particle properties (DEM side).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        properties: Option<ParticleProperties>,
+    },
+    /// Coupler → DEM: start on this grid; reply `dem_started`.
+    StartDem {
+        /// The fluid grid, for the occupancy.
+        grid: GridDescription,
+    },
+    /// DEM → coupler: the initial particle state and occupancy.
+    DemStarted {
+        /// Kinematics at t = 0.
+        kinematics: ParticleKinematics,
+        /// Occupancy at t = 0.
+        occupancy: Occupancy,
+    },
+    /// Coupler → fluid: set ρ̄⁰ and blend ũ⁰ from the initial particles; reply `exchanged`.
+    StartFluid {
+        /// From the DEM side's `welcome`.
+        properties: ParticleProperties,
+        /// From the DEM side's `dem_started`.
+        kinematics: ParticleKinematics,
+        /// From the DEM side's `dem_started`.
+        occupancy: Occupancy,
+    },
+    /// Coupler → fluid: steps 1–2 of a coupling step; reply `fluid_advanced`.
+    AdvanceFluid {
+        /// The step.
+        control: StepControl,
+    },
+    /// Fluid → coupler: loads of eqs. 5–6 and the diagnostics of the step.
+    FluidAdvanced {
+        /// Per-particle hydrodynamic force and torque.
+        loads: HydroLoads,
+        /// Fluid diagnostics.
+        diagnostics: FluidDiagnostics,
+    },
+    /// Coupler → DEM: steps 3–4 of a coupling step; reply `dem_advanced`.
+    AdvanceDem {
+        /// The step (its `n_sub` sub-steps).
+        control: StepControl,
+        /// The loads to hold fixed over the sub-steps.
+        loads: HydroLoads,
+    },
+    /// DEM → coupler: the particle state and occupancy at the end of the step.
+    DemAdvanced {
+        /// Kinematics at t^{n+1}.
+        kinematics: ParticleKinematics,
+        /// Occupancy at t^{n+1}.
+        occupancy: Occupancy,
+        /// DEM diagnostics.
+        diagnostics: DemDiagnostics,
+    },
+    /// Coupler → fluid: step 5 (eqs. 4, 7, 8) with the DEM's end-of-step state; reply
+    /// `exchanged`.
+    Exchange {
+        /// From `dem_advanced`.
+        kinematics: ParticleKinematics,
+        /// From `dem_advanced`.
+        occupancy: Occupancy,
+    },
+    /// Fluid → coupler: the report of `start_fluid` or `exchange`.
+    Exchanged {
+        /// The exchange report.
+        report: ExchangeReport,
+    },
+    /// Side → coupler, instead of a reply: the request failed; the coupler stops the run.
+    Error {
+        /// Coupling step of the failed request (0 before the first step).
+        step: u64,
+        /// What went wrong, for the user.
+        detail: String,
+    },
+    /// Coupler → side: the run is over; reply `bye` and exit with status 0.
+    Shutdown {},
+    /// Side → coupler: reply to `shutdown`.
+    Bye {},
+}
+
+impl Frame {
+    /// The `type` tag of the frame.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Frame::Hello { .. } => "hello",
+            Frame::Welcome { .. } => "welcome",
+            Frame::StartDem { .. } => "start_dem",
+            Frame::DemStarted { .. } => "dem_started",
+            Frame::StartFluid { .. } => "start_fluid",
+            Frame::AdvanceFluid { .. } => "advance_fluid",
+            Frame::FluidAdvanced { .. } => "fluid_advanced",
+            Frame::AdvanceDem { .. } => "advance_dem",
+            Frame::DemAdvanced { .. } => "dem_advanced",
+            Frame::Exchange { .. } => "exchange",
+            Frame::Exchanged { .. } => "exchanged",
+            Frame::Error { .. } => "error",
+            Frame::Shutdown {} => "shutdown",
+            Frame::Bye {} => "bye",
+        }
+    }
+}
+
+/// The JSON Schema of a frame (draft-07, definitions inlined), pretty-printed.
+pub fn frame_schema() -> String {
+    let settings =
+        schemars::generate::SchemaSettings::draft07().with(|s| s.inline_subschemas = true);
+    let schema = settings.into_generator().into_root_schema_for::<Frame>();
+    serde_json::to_string_pretty(&schema).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+}
+
+/// Writes `frame` as one line and flushes.
+pub fn write_frame(out: &mut (impl Write + ?Sized), frame: &Frame) -> std::io::Result<()> {
+    serde_json::to_writer(&mut *out, frame).map_err(std::io::Error::other)?;
+    out.write_all(b"\n")?;
+    out.flush()
+}
+
+/// Reads one line into `buf` (cleared first). `Ok(false)` at the end of the stream.
+pub fn read_line(input: &mut impl BufRead, buf: &mut Vec<u8>) -> std::io::Result<bool> {
+    buf.clear();
+    let n = std::io::Read::take(&mut *input, MAX_FRAME_BYTES as u64 + 1).read_until(b'\n', buf)?;
+    if n == 0 {
+        return Ok(false);
+    }
+    if buf.len() > MAX_FRAME_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("a frame is longer than {MAX_FRAME_BYTES} bytes"),
+        ));
+    }
+    Ok(true)
+}
+
+/// Decodes one line as a frame; the error names the field that failed and shows the start of
+/// the line.
+pub fn decode(line: &[u8]) -> Result<Frame, String> {
+    let text = std::str::from_utf8(line).map_err(|e| format!("not UTF-8 text: {e}"))?;
+    let text = text.trim_end_matches(['\n', '\r']);
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let mut start: String = text.chars().take(120).collect();
+        if text.chars().count() > 120 {
+            start.push('…');
+        }
+        let path = e.path().to_string();
+        let at = if path == "." { String::new() } else { format!(" at field '{path}'") };
+        format!("not a protocol frame{at}: {} (the line starts: {start:?})", e.inner())
+    })
+}
+
+/// Wraps a transport I/O error for `side` at `step`.
+pub(crate) fn io_error(side: Side, step: u64, what: &str, e: &std::io::Error) -> CouplerError {
+    CouplerError::Protocol { side: side.to_string(), step, detail: format!("{what}: {e}") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_through_one_line() {
+        let f = Frame::AdvanceFluid {
+            control: StepControl { step: 3, t_s: 0.1 + 0.2, dt_s: 1e-3 / 3.0, n_sub: 7 },
+        };
+        let mut out = Vec::new();
+        write_frame(&mut out, &f).expect("write to a Vec");
+        assert_eq!(out.iter().filter(|&&b| b == b'\n').count(), 1);
+        assert!(out.starts_with(br#"{"type":"advance_fluid""#));
+        let mut r = std::io::BufReader::new(&out[..]);
+        let mut buf = Vec::new();
+        assert!(read_line(&mut r, &mut buf).expect("read"));
+        assert_eq!(decode(&buf).expect("decode"), f);
+        assert!(!read_line(&mut r, &mut buf).expect("read at end"));
+    }
+
+    #[test]
+    fn garbage_names_the_problem() {
+        let e = decode(b"hello world\n").expect_err("garbage");
+        assert!(e.contains("not a protocol frame") && e.contains("hello world"), "{e}");
+        let e = decode(br#"{"type":"advance_fluid","control":{"step":1}}"#).expect_err("partial");
+        assert!(e.contains("control"), "{e}");
+        let e = decode(br#"{"type":"teleport"}"#).expect_err("unknown type");
+        assert!(e.contains("teleport"), "{e}");
+    }
+}
