@@ -12,6 +12,7 @@ pub mod occupancy;
 pub mod output;
 pub mod progress;
 pub mod record;
+pub mod replay;
 pub mod scene;
 pub mod schema;
 pub mod substep;

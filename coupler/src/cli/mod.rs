@@ -4,6 +4,7 @@
 mod diff;
 pub mod exit;
 mod inspect;
+mod replay;
 mod run;
 mod scenes;
 mod verify;
@@ -136,6 +137,37 @@ pub enum Command {
         #[arg(long)]
         common_steps: bool,
     },
+    /// Replay one side of a coupling log with a fresh backend and compare with the log.
+    ///
+    /// Feeds the recorded inputs of the DEM side (step control, loads) or of the fluid side
+    /// (step control; kinematics and occupancy into the exchange), step by step, to a backend
+    /// built from the scene and particles attached to the log, and compares its outputs with
+    /// the recorded ones as `cosim diff` does (labels `log` and `replay`). `--scene` replaces
+    /// the attached scene (to see what a changed parameter does); the particles still come from
+    /// the log. The log must record every step (policy "all" or "exchange"); a truncated log
+    /// is replayed up to its last complete step. Exit status 0 when the replay reproduces the
+    /// log, 1 when it differs (the report names the first step, particle or cell, field and
+    /// size), 2 for bad input, 3 when the backend fails.
+    Replay {
+        /// The .mcap log written by `cosim run`.
+        #[arg(value_name = "LOG")]
+        log: PathBuf,
+        /// The side to replay.
+        #[arg(long, value_enum, value_name = "SIDE")]
+        drive: DriveArg,
+        /// A scene file (or embedded scene name) replacing the scene attached to the log.
+        #[arg(long, value_name = "FILE")]
+        scene: Option<PathBuf>,
+        /// Print the comparison report as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Absolute tolerance, as in `cosim diff`. Default 0 (with rel 0: bit-exact).
+        #[arg(long, value_name = "X", default_value_t = 0.0, allow_negative_numbers = true)]
+        abs_tol: f64,
+        /// Relative tolerance, as in `cosim diff`. Default 0.
+        #[arg(long, value_name = "Y", default_value_t = 0.0, allow_negative_numbers = true)]
+        rel_tol: f64,
+    },
 }
 
 /// `cosim scene …`
@@ -180,6 +212,15 @@ pub enum ModeArg {
     Process,
     /// Both sides on the driver's thread.
     InProcess,
+}
+
+/// `cosim replay --drive`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DriveArg {
+    /// Replay the DEM side.
+    Dem,
+    /// Replay the fluid side.
+    Fluid,
 }
 
 /// `cosim worker SIDE`.
@@ -244,6 +285,19 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 rel_tol,
                 channels: &channels,
                 common_steps,
+            })
+        }
+        Command::Replay { log, drive, scene, json, abs_tol, rel_tol } => {
+            replay::run(replay::ReplayArgs {
+                log: &log,
+                drive: match drive {
+                    DriveArg::Dem => crate::replay::Drive::Dem,
+                    DriveArg::Fluid => crate::replay::Drive::Fluid,
+                },
+                scene: scene.as_deref(),
+                json,
+                abs_tol,
+                rel_tol,
             })
         }
     }
