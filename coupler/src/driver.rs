@@ -12,6 +12,7 @@ use crate::CouplerError;
 use crate::backend::dem::DemAdapter;
 use crate::backend::fluid::FluidAdapter;
 use crate::backend::{DemBackend, ExchangeReport, FluidBackend, ParticleProperties};
+use crate::checks;
 use crate::exchange::Handover;
 use crate::occupancy::OccupancyParams;
 use crate::output::{OutputOptions, RunOutputs};
@@ -198,9 +199,12 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         let t0 = Instant::now();
         // 1–2. Fluid: advance with ρ̄ⁿ, Dũ/Dt, loads by eqs. 5–6.
         let (loads, fluid) = self.fluid.advance(&control)?;
+        checks::loads(control.step, &loads)?;
         let t1 = Instant::now();
         // 3–4. DEM: n_sub sub-steps with the loads held fixed, then kinematics and occupancy.
         let (kinematics, occupancy, dem) = self.dem.advance(&control, &loads)?;
+        checks::kinematics(control.step, &kinematics)?;
+        checks::occupancy(control.step, &occupancy, kinematics.ids.as_slice())?;
         let t2 = Instant::now();
         // 5. Fluid: ρ̄ⁿ⁺¹ (eq. 4), blending (eq. 7), F^{n+1} (eq. 8).
         let exchange = self.fluid.exchange(&kinematics, &occupancy)?;
@@ -423,6 +427,37 @@ type Failure = (CouplerError, u64, f64);
 /// The fault record of a run that stopped with `e` during step `step`.
 fn fault_of(e: &CouplerError, step: u64) -> crate::schema::Fault {
     use crate::schema::{FaultKind, Side};
+    let mut fault = crate::schema::Fault {
+        side: Side::Coupler,
+        step,
+        kind: FaultKind::Backend,
+        detail: e.to_string(),
+        particle: None,
+        cell: None,
+        field: None,
+        value: None,
+    };
+    match e {
+        CouplerError::BadMessage { side, step, field, particle, cell, value, .. } => {
+            fault.side = *side;
+            fault.step = *step;
+            fault.kind = FaultKind::NonFinite;
+            fault.field = Some(field.clone());
+            fault.particle = *particle;
+            fault.cell = *cell;
+            fault.value = Some(*value);
+            return fault;
+        }
+        CouplerError::Fluid(fluid::FluidError::BadValue { field, cell, value, .. }) => {
+            fault.side = Side::Fluid;
+            fault.kind = if value.is_finite() { FaultKind::Backend } else { FaultKind::NonFinite };
+            fault.field = Some(field.clone());
+            fault.cell = Some(cell.map(|c| c.max(0) as u32));
+            fault.value = Some(*value);
+            return fault;
+        }
+        _ => {}
+    }
     let (side, step, kind) = match e {
         CouplerError::Peer { side, step, kind, .. } => (*side, *step, *kind),
         CouplerError::Fluid(_) => (Side::Fluid, step, FaultKind::Backend),
@@ -437,16 +472,10 @@ fn fault_of(e: &CouplerError, step: u64) -> crate::schema::Fault {
         }
         _ => (Side::Coupler, step, FaultKind::Backend),
     };
-    crate::schema::Fault {
-        side,
-        step,
-        kind,
-        detail: e.to_string(),
-        particle: None,
-        cell: None,
-        field: None,
-        value: None,
-    }
+    fault.side = side;
+    fault.step = step;
+    fault.kind = kind;
+    fault
 }
 
 /// The two sides of a run as the scene and `mode` ask: built in (on this thread or its own),

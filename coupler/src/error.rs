@@ -45,6 +45,30 @@ pub enum CouplerError {
         /// What happened, with the timeout or exit status and the child's last stderr lines.
         detail: String,
     },
+    /// A side sent a message with a non-finite or out-of-range value; the run stops at that
+    /// step (checked by the coupler on every message, whatever the backend).
+    #[error("{side} side, step {step}: {field}{} is {value}: {reason}",
+        match (particle, cell) {
+            (Some(p), _) => format!(" of particle {p}"),
+            (None, Some(c)) => format!(" at cell {c:?}"),
+            _ => String::new(),
+        })]
+    BadMessage {
+        /// The side that sent it.
+        side: crate::schema::Side,
+        /// The coupling step.
+        step: u64,
+        /// The message field, e.g. `kinematics.positions_m`.
+        field: String,
+        /// Particle id concerned, if any.
+        particle: Option<u32>,
+        /// Cell concerned (the linear index of the location's grid is decoded), if any.
+        cell: Option<[u32; 3]>,
+        /// The offending value.
+        value: f64,
+        /// What is wrong and what to look at.
+        reason: String,
+    },
     /// A schema message could not be encoded as JSON.
     #[error("cannot encode {message}: {detail}")]
     Encode {

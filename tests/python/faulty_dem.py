@@ -7,6 +7,7 @@ Usage: faulty_dem.py MODE STEP, with MODE one of
   garbage  answer step STEP with a line that is not a frame
   error    answer step STEP with an `error` frame
   version  announce schema version 9.0.0 in the handshake
+  nan      send a NaN as the y velocity of the second particle at step STEP
 It is otherwise the prescribed-motion example backend (examples/python/prescribed_dem.py).
 """
 
@@ -36,7 +37,12 @@ class Faulty(prescribed_dem.PrescribedDem):
                 return None
             if MODE == "error":
                 raise RuntimeError("the contact solver diverged (on purpose)")
-        return super().advance(control)
+        reply = super().advance(control)
+        if MODE == "nan" and control["step"] == STEP:
+            flat = [x for row in self.vel for x in row]
+            flat[4] = float("nan")
+            reply["kinematics"]["velocities_m_s"] = prescribed_dem.f64s(flat)
+        return reply
 
 
 if MODE == "version":
