@@ -12,6 +12,10 @@ pub const USAGE: u8 = 2;
 /// A backend or the run itself failed.
 pub const RUNTIME: u8 = 3;
 
+/// Standard output was closed by its reader (`cosim inspect LOG | head`): the exit status a
+/// Unix tool killed by SIGPIPE has (128 + 13), without a message.
+pub const BROKEN_PIPE: u8 = 141;
+
 /// What a command that did not fail reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {

@@ -55,6 +55,8 @@ pub enum Command {
         #[arg(long, value_enum, value_name = "MODE")]
         mode: Option<ModeArg>,
     },
+    /// Print the JSON Schema of a process-protocol frame (see coupler/PROTOCOL.md).
+    Protocol,
     /// Serve one side of a coupled run over stdin/stdout (process mode; see PROTOCOL.md).
     ///
     /// Started by `cosim run` in process mode, not by hand: it reads the `hello` frame (scene,
@@ -234,6 +236,21 @@ pub enum SideArg {
 
 /// Runs `cosim` with the process arguments and returns its exit code.
 pub fn main() -> ExitCode {
+    // `println!` panics when stdout's reader has gone (`cosim … | head`); end quietly instead,
+    // as a Unix tool killed by SIGPIPE does.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| p.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") {
+            std::process::exit(i32::from(exit::BROKEN_PIPE));
+        }
+        default_hook(info)
+    }));
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -259,6 +276,10 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 ModeArg::InProcess => crate::transport::Mode::InProcess,
             });
             run::run(&scene, out.as_deref(), quiet, mode)
+        }
+        Command::Protocol => {
+            println!("{}", crate::transport::wire::frame_schema());
+            Ok(Outcome::Ok)
         }
         Command::Worker { side } => {
             let side = match side {

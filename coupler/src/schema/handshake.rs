@@ -55,6 +55,8 @@ pub struct ParticleProperties {
     /// Mass, kg, one per particle.
     pub mass_kg: F64Array,
     /// Stable DEM sub-step of the stiffest contact law, s (t_c / C).
+    #[serde(with = "super::real")]
+    #[schemars(schema_with = "super::real::schema")]
     pub stable_dt_sub_s: f64,
 }
 
@@ -71,7 +73,11 @@ pub struct ExchangeReport {
     /// Momentum the source form of eq. 8 would inject beyond the handover, kg·m/s.
     pub source_defect_kg_m_s: [f64; 3],
     /// Largest stable fluid Δt for the next step (CFL and viscous limits), s.
+    #[serde(with = "super::real")]
+    #[schemars(schema_with = "super::real::schema")]
     pub stable_dt_s: f64,
     /// Wall time of the exchange, s.
+    #[serde(with = "super::real")]
+    #[schemars(schema_with = "super::real::schema")]
     pub wall_s: f64,
 }

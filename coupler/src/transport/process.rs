@@ -364,7 +364,9 @@ impl Drop for ChildSide {
             && let Some(mut w) = self.stdin.take()
             && wire::write_frame(&mut w, &Frame::Shutdown {}).is_ok()
         {
-            // A well-behaved child answers `bye` and exits; give it a moment.
+            // Close its stdin too (a child behind a pipeline ends at the end of its input),
+            // then give a well-behaved child a moment to answer `bye` and exit.
+            drop(w);
             let _ = self.lines.recv_timeout(Duration::from_secs(5));
             let t0 = Instant::now();
             while t0.elapsed() < Duration::from_secs(2) {

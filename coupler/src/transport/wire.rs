@@ -221,6 +221,39 @@ mod tests {
     }
 
     #[test]
+    fn every_frame_type_is_documented_in_protocol_md() {
+        let doc = include_str!("../../PROTOCOL.md");
+        let g = || GridDescription {
+            n: [1; 3],
+            spacing_m: 1.0,
+            origin_m: [0.0; 3],
+            periodic: [true; 3],
+        };
+        let schema = frame_schema();
+        for kind in [
+            "hello",
+            "welcome",
+            "start_dem",
+            "dem_started",
+            "start_fluid",
+            "advance_fluid",
+            "fluid_advanced",
+            "advance_dem",
+            "dem_advanced",
+            "exchange",
+            "exchanged",
+            "error",
+            "shutdown",
+            "bye",
+        ] {
+            assert!(doc.contains(&format!("| `{kind}` |")), "PROTOCOL.md has no row for `{kind}`");
+            assert!(schema.contains(&format!("\"{kind}\"")), "the schema lacks `{kind}`");
+        }
+        assert_eq!(Frame::StartDem { grid: g() }.kind(), "start_dem");
+        assert!(doc.contains(crate::schema::SCHEMA_VERSION), "PROTOCOL.md names the version");
+    }
+
+    #[test]
     fn garbage_names_the_problem() {
         let e = decode(b"hello world\n").expect_err("garbage");
         assert!(e.contains("not a protocol frame") && e.contains("hello world"), "{e}");
