@@ -36,8 +36,9 @@ use crate::scene::types::ParticleSpec;
 use crate::scene::{LoadedScene, SceneOrigin};
 use crate::schema::{
     Channel, DemDiagnostics, Fault, FluidDiagnostics, HydroLoads, Message, Occupancy,
-    ParticleKinematics, StepControl,
+    ParticleKinematics, Side, StepControl,
 };
+use crate::transport::process::{DemProcess, FluidProcess, ProcessSpec, RunContext};
 
 /// Which side of the log is replayed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,6 +82,10 @@ pub enum BackendChoice {
     /// `backend::dem::DemAdapter`), built from the scene. The default.
     #[default]
     InProcess,
+    /// This build's `cosim worker <side>` as a child process (exercises the process protocol).
+    Worker,
+    /// An external program speaking coupler/PROTOCOL.md: program and arguments.
+    Command(Vec<String>),
 }
 
 impl BackendChoice {
@@ -88,6 +93,8 @@ impl BackendChoice {
     pub fn name(&self) -> String {
         match self {
             BackendChoice::InProcess => "in-process".to_string(),
+            BackendChoice::Worker => "cosim worker (process)".to_string(),
+            BackendChoice::Command(c) => format!("process: {}", c.join(" ")),
         }
     }
 }
@@ -200,6 +207,10 @@ pub fn build_dem_backend(
 ) -> Result<Box<dyn DemBackend>, CouplerError> {
     match choice {
         BackendChoice::InProcess => Ok(Box::new(build::build_dem(&inputs.setup()?)?)),
+        _ => {
+            let spec = inputs.process_spec(Side::Dem, choice)?;
+            Ok(Box::new(DemProcess::spawn(&spec, &inputs.run_context())?))
+        }
     }
 }
 
@@ -210,10 +221,39 @@ pub fn build_fluid_backend(
 ) -> Result<Box<dyn FluidBackend>, CouplerError> {
     match choice {
         BackendChoice::InProcess => Ok(Box::new(build::build_fluid(&inputs.setup()?)?)),
+        _ => {
+            let spec = inputs.process_spec(Side::Fluid, choice)?;
+            Ok(Box::new(FluidProcess::spawn(&spec, &inputs.run_context())?))
+        }
     }
 }
 
 impl ReplayInputs {
+    /// What a process backend is told in its `hello`.
+    pub fn run_context(&self) -> RunContext {
+        RunContext {
+            scene_toml: self.scene.text.clone(),
+            particles: self.particles.clone(),
+            handover: self.handover.name().into(),
+        }
+    }
+
+    /// How to start the process backend `choice` of `side` (timeouts from the scene).
+    fn process_spec(
+        &self,
+        side: Side,
+        choice: &BackendChoice,
+    ) -> Result<ProcessSpec, CouplerError> {
+        let mut spec = match choice {
+            BackendChoice::Command(c) => ProcessSpec::new(c.clone()),
+            _ => ProcessSpec::worker(side)?,
+        };
+        // The child starts in the user's folder: a relative `--backend` path is theirs.
+        spec.handshake_timeout_s = self.scene.scene.transport.handshake_timeout_s;
+        spec.step_timeout_s = self.scene.scene.transport.step_timeout_s;
+        Ok(spec)
+    }
+
     /// The in-process build description of the scene and particles.
     pub fn setup(&self) -> Result<build::Setup, CouplerError> {
         Ok(build::setup_from_scene(&self.scene, &self.particles, self.handover)?.0)

@@ -6,6 +6,7 @@
 //!   drives a coupled run through the protocol: its spheres move exactly as prescribed, the
 //!   fluid sees them (sampled occupancy within 3 % of the sphere volume, drag opposing the
 //!   motion);
+//! - `cosim replay --backend worker|CMD` replays a log through the protocol bit-exactly;
 //! - a child that exits, hangs past its timeout, sends garbage, reports an error, speaks
 //!   another schema version or sends a NaN stops the run with exit 3 and an error naming the
 //!   side, the step and the cause, and the log written so far is complete and readable, its
@@ -131,6 +132,13 @@ fn thread_process_and_in_process_runs_are_bit_identical() {
         assert!(out.contains("IDENTICAL (bit-exact)"), "{out}");
         assert!(out.contains("metadata mode: A process, B "), "the modes must be noted: {out}");
     }
+    // Replay through the protocol: each side of the thread-mode log, fed to a `cosim worker`.
+    for side in ["dem", "fluid"] {
+        let (code, out, err) =
+            cosim(&["replay", s(&logs[0]), "--drive", side, "--backend", "worker"]);
+        assert_eq!(code, Some(0), "replay {side} with a worker: {out}{err}");
+        assert!(out.starts_with("identical: 20 steps"), "{out}");
+    }
 }
 
 /// One sphere dragged at 2 cm/s through still fluid by the Python backend (no gravity).
@@ -234,6 +242,12 @@ fn the_python_example_backend_couples_through_the_protocol() {
         }
     }
     assert_eq!(steps, 10);
+    // The Python backend replays its own log bit-exactly (`cosim replay --backend CMD`).
+    let backend = format!("python3 {}", repo_file("examples/python/prescribed_dem.py"));
+    let log = out.join("run.mcap");
+    let (code, text, err) = cosim(&["replay", s(&log), "--drive", "dem", "--backend", &backend]);
+    assert_eq!(code, Some(0), "{text}{err}");
+    assert!(text.starts_with("identical: 10 steps"), "{text}");
     // The fluid at rest around the moving sphere holds it back.
     assert!(last_force_x < 0.0, "drag on the moving sphere: {last_force_x} N");
 }

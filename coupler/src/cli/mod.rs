@@ -163,6 +163,11 @@ pub enum Command {
         /// Print the comparison report as JSON on stdout.
         #[arg(long)]
         json: bool,
+        /// The replayed backend: `in-process` (this build's adapter, the default), `worker`
+        /// (`cosim worker SIDE` as a child process) or a command speaking PROTOCOL.md, e.g.
+        /// "python3 my_dem.py" (split at whitespace).
+        #[arg(long, value_name = "BACKEND")]
+        backend: Option<String>,
         /// Absolute tolerance, as in `cosim diff`. Default 0 (with rel 0: bit-exact).
         #[arg(long, value_name = "X", default_value_t = 0.0, allow_negative_numbers = true)]
         abs_tol: f64,
@@ -308,7 +313,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 common_steps,
             })
         }
-        Command::Replay { log, drive, scene, json, abs_tol, rel_tol } => {
+        Command::Replay { log, drive, scene, json, backend, abs_tol, rel_tol } => {
             replay::run(replay::ReplayArgs {
                 log: &log,
                 drive: match drive {
@@ -319,6 +324,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 json,
                 abs_tol,
                 rel_tol,
+                backend: backend.as_deref(),
             })
         }
     }

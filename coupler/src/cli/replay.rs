@@ -16,6 +16,22 @@ pub(super) struct ReplayArgs<'a> {
     pub json: bool,
     pub abs_tol: f64,
     pub rel_tol: f64,
+    pub backend: Option<&'a str>,
+}
+
+/// `--backend`: `in-process` (default), `worker`, or a command line (split at whitespace).
+fn backend_choice(arg: Option<&str>) -> Result<BackendChoice, CouplerError> {
+    match arg.map(str::trim) {
+        None | Some("in-process") => Ok(BackendChoice::InProcess),
+        Some("worker") => Ok(BackendChoice::Worker),
+        Some("") => Err(CouplerError::InvalidInput {
+            what: "--backend".into(),
+            detail:
+                "is empty; give `in-process`, `worker` or a command such as \"python3 my_dem.py\""
+                    .into(),
+        }),
+        Some(cmd) => Ok(BackendChoice::Command(cmd.split_whitespace().map(String::from).collect())),
+    }
 }
 
 /// Replays; report on stdout. Exit status 0 when the replay reproduces the log (bit-exact by
@@ -27,7 +43,7 @@ pub(super) fn run(args: ReplayArgs<'_>) -> Result<Outcome, CouplerError> {
     let opts = ReplayOptions {
         drive: args.drive,
         scene: args.scene.map(Path::to_path_buf),
-        backend: BackendChoice::InProcess,
+        backend: backend_choice(args.backend)?,
         tolerance,
     };
     let report = replay(args.log, &opts)?;
