@@ -1,6 +1,7 @@
 //! The `cosim` command line: argument parsing (clap), the subcommands, and the one place where
 //! outcomes become exit codes ([`exit`]).
 
+mod bench;
 mod diff;
 pub mod exit;
 mod inspect;
@@ -55,6 +56,9 @@ pub enum Command {
         #[arg(long, value_enum, value_name = "MODE")]
         mode: Option<ModeArg>,
     },
+    /// Benchmarks that compare configurations in one run (ratios, not absolute times).
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Print the JSON Schema of a process-protocol frame (see coupler/PROTOCOL.md).
     Protocol,
     /// Serve one side of a coupled run over stdin/stdout (process mode; see PROTOCOL.md).
@@ -210,6 +214,25 @@ pub enum SizeArg {
     Full,
 }
 
+/// `cosim bench …`
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Process mode and recording against thread mode without recording, on the quick
+    /// sheet-flow scene (bed generated once; the repeats are interleaved; medians compared).
+    /// Targets: process ≤ 1.10×, recording every exchange ≤ 1.05×.
+    Transport {
+        /// Coupling steps per run (of 1 ms).
+        #[arg(long, default_value_t = 100)]
+        steps: u64,
+        /// Runs of each case.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Print the results as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
 /// `cosim run --mode`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ModeArg {
@@ -281,6 +304,9 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 ModeArg::InProcess => crate::transport::Mode::InProcess,
             });
             run::run(&scene, out.as_deref(), quiet, mode)
+        }
+        Command::Bench(BenchCommand::Transport { steps, repeats, json }) => {
+            bench::transport(steps, repeats, json)
         }
         Command::Protocol => {
             println!("{}", crate::transport::wire::frame_schema());

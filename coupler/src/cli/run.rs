@@ -103,7 +103,7 @@ pub(super) fn run(
 
 /// Bed generation: seeded random insertion, dry settling under full gravity, saved as
 /// DIR/bed.csv (the `dem::bed` file format).
-fn bed_stage(
+pub(super) fn bed_stage(
     l: &LoadedScene,
     dir: &Path,
     progress: &mut dyn ProgressSink,

@@ -1,0 +1,157 @@
+//! `cosim bench transport`: the cost of process mode and of recording, on the quick sheet-flow
+//! scene, measured in one run against thread mode without recording (the ratios are what
+//! count; absolute times drift with the machine's load).
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::Outcome;
+use crate::CouplerError;
+use crate::progress::{Progress, ProgressMode};
+use crate::scene::types::RecordingPolicy;
+use crate::scene::{self, LoadedScene, SceneOrigin};
+use crate::transport::Mode;
+
+/// One configuration of the benchmark.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransportCase {
+    /// Short name ("thread", "thread+record", "process").
+    pub name: String,
+    /// Transport mode.
+    pub mode: String,
+    /// Recording policy, or "off".
+    pub recording: String,
+    /// Wall time of each repeat of the coupled stage, s.
+    pub wall_s: Vec<f64>,
+    /// Median wall time, s.
+    pub median_s: f64,
+    /// Median over the baseline's median.
+    pub ratio: f64,
+    /// The target ratio (1.10 for process mode, 1.05 for recording).
+    pub target_ratio: f64,
+    /// Coupling steps per repeat.
+    pub steps: u64,
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() { f64::NAN } else { s[s.len() / 2] }
+}
+
+/// The quick scene with `steps` steps of 1 ms and the given recording.
+fn variant(base: &LoadedScene, steps: u64, record: bool) -> Result<LoadedScene, CouplerError> {
+    let mut s = base.scene.clone();
+    s.coupling.duration_s = steps as f64 * s.coupling.dt_max_s;
+    s.physics.recording = record;
+    s.recording.policy = RecordingPolicy::Exchange;
+    s.recording.foxglove_every = 0;
+    let text = toml::to_string(&s)
+        .map_err(|e| CouplerError::Encode { message: "scene".into(), detail: e.to_string() })?;
+    scene::from_text(&text, SceneOrigin::Text, &base.base_dir)
+}
+
+/// `cosim bench transport [--steps N] [--repeats R] [--json]`.
+pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcome, CouplerError> {
+    let base = scene::load(crate::scene::embedded::DEFAULT)?;
+    let dir = std::env::temp_dir().join(format!("cosim-bench-transport-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|source| CouplerError::Io {
+        action: "creating".into(),
+        path: dir.clone(),
+        source,
+    })?;
+    let mut silent = Progress::new(ProgressMode::Silent);
+    eprintln!("bench transport: generating the {} bed once", base.scene.name);
+    super::run::bed_stage(&base, &dir, &mut silent)?;
+    let cases: [(&str, Mode, bool, f64); 3] = [
+        ("thread", Mode::Thread, false, 1.0),
+        ("thread+record", Mode::Thread, true, 1.05),
+        ("process", Mode::Process, false, 1.10),
+    ];
+    let mut walls = vec![Vec::new(); cases.len()];
+    let mut step_counts = vec![0; cases.len()];
+    // Interleave the repeats so a drift in the machine's load hits every case alike.
+    for r in 0..repeats.max(1) {
+        for (c, (name, mode, record, _)) in cases.iter().enumerate() {
+            let scene = variant(&base, steps, *record)?;
+            let out = dir.join(format!("{name}-{r}"));
+            std::fs::create_dir_all(&out).map_err(|source| CouplerError::Io {
+                action: "creating".into(),
+                path: out.clone(),
+                source,
+            })?;
+            copy_bed(&dir, &out)?;
+            let opts = crate::driver::RunOptions {
+                out_dir: out.clone(),
+                mode: Some(*mode),
+                handover: crate::exchange::Handover::Overwrite,
+                write_summary: false,
+            };
+            let t0 = Instant::now();
+            let summary = crate::driver::run(&scene, &opts, &mut silent)?;
+            let wall = t0.elapsed().as_secs_f64();
+            eprintln!(
+                "bench transport: {name:<14} repeat {r}: {} steps, {wall:.2} s",
+                summary.steps
+            );
+            walls[c].push(wall);
+            step_counts[c] = summary.steps;
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+    let base_median = median(&walls[0]);
+    let report: Vec<TransportCase> = cases
+        .iter()
+        .enumerate()
+        .map(|(c, (name, mode, record, target))| TransportCase {
+            name: name.to_string(),
+            mode: mode.name().into(),
+            recording: if *record { "exchange".into() } else { "off".into() },
+            median_s: median(&walls[c]),
+            ratio: median(&walls[c]) / base_median,
+            wall_s: walls[c].clone(),
+            target_ratio: *target,
+            steps: step_counts[c],
+        })
+        .collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| CouplerError::Encode { message: "bench".into(), detail: e.to_string() })?;
+        println!("{text}");
+    } else {
+        println!(
+            "bench transport: scene {}, {steps} steps × {repeats} repeats, {} rayon threads",
+            base.scene.name,
+            rayon::current_num_threads()
+        );
+        println!("{:<14} {:>10} {:>8} {:>8}  repeats (s)", "case", "median s", "ratio", "target");
+        for c in &report {
+            let reps: Vec<String> = c.wall_s.iter().map(|w| format!("{w:.2}")).collect();
+            println!(
+                "{:<14} {:>10.3} {:>8.3} {:>8}  {}",
+                c.name,
+                c.median_s,
+                c.ratio,
+                if c.target_ratio > 1.0 {
+                    format!("≤ {:.2}", c.target_ratio)
+                } else {
+                    "-".into()
+                },
+                reps.join(" ")
+            );
+        }
+    }
+    Ok(Outcome::Ok)
+}
+
+fn copy_bed(from: &Path, to: &Path) -> Result<(), CouplerError> {
+    let (a, b) = (from.join("bed.csv"), to.join("bed.csv"));
+    std::fs::copy(&a, &b).map(|_| ()).map_err(|source| CouplerError::Io {
+        action: "copying".into(),
+        path: a,
+        source,
+    })
+}
