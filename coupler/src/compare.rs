@@ -990,7 +990,7 @@ fn read_batches(
     tx: &crossbeam_channel::Sender<StepBatch>,
 ) -> Result<LogFacts, CouplerError> {
     let mut facts = LogFacts::default();
-    let mut current: Option<StepBatch> = None;
+    let mut pending: std::collections::BTreeMap<u64, StepBatch> = std::collections::BTreeMap::new();
     let mut last_sent: Option<u64> = None;
     let shown = path.display().to_string();
     let stopped =
@@ -1021,25 +1021,34 @@ fn read_batches(
                         detail: format!("message sequence {sequence} on {}: {e}", channel.topic),
                     })?;
                 let Some(step) = message.step() else { return Ok(()) };
-                match &mut current {
-                    Some(b) if b.step == step => b.messages.push(message),
-                    _ => {
-                        if let Some(b) = current.take() {
-                            last_sent = Some(b.step);
-                            tx.send(b).map_err(|_| stopped())?;
-                        }
-                        if last_sent.is_some_and(|s| step <= s) {
-                            facts.steps_out_of_order += 1;
-                        }
-                        current = Some(StepBatch { step, messages: vec![message] });
+                // The messages of step n come interleaved with the end state of step n (the
+                // kinematics and occupancy carry step n+1), so a batch is complete once a
+                // message two steps later arrives.
+                if last_sent.is_some_and(|s| step <= s) {
+                    facts.steps_out_of_order += 1;
+                    let b = StepBatch { step, messages: vec![message] };
+                    tx.send(b).map_err(|_| stopped())?;
+                    return Ok(());
+                }
+                pending
+                    .entry(step)
+                    .or_insert_with(|| StepBatch { step, messages: Vec::new() })
+                    .messages
+                    .push(message);
+                while let Some(entry) = pending.first_entry() {
+                    if *entry.key() + 2 > step {
+                        break;
                     }
+                    let b = entry.remove();
+                    last_sent = Some(b.step);
+                    tx.send(b).map_err(|_| stopped())?;
                 }
             }
             _ => {}
         }
         Ok(())
     })?;
-    if let Some(b) = current.take() {
+    for (_, b) in std::mem::take(&mut pending) {
         tx.send(b).map_err(|_| stopped())?;
     }
     facts.outcome = Some(outcome);
