@@ -1,14 +1,25 @@
 //! Occupancy: the fraction of each fluid control volume (cell centres and the three staggered
 //! face locations) covered by each particle, stored sparsely as (particle, cell, fraction).
 //!
-//! Spheres are integrated accurately: a cell whose control volume lies inside the sphere is 1,
-//! one outside is skipped, and a cut cell gets the sphere–box intersection volume from an exact
-//! disk–rectangle area A(z) integrated over z by Gauss–Legendre quadrature on the sub-intervals
-//! between the tangency points of A (where A is smooth). The fraction is therefore a smooth
-//! function of the particle position (no sampling noise as the particle crosses cells).
+//! Spheres are integrated exactly: a cell whose control volume lies inside the sphere is 1,
+//! one outside is skipped, and a cut cell gets the sphere–box intersection volume in closed
+//! form, as a signed sum (inclusion–exclusion over its corners, mirrored into the orthants
+//! facing away from the centre) of ball volumes in orthants {x>a, y>b, z>c}, a, b, c ≥ 0.
+//! Those orthant volumes come from tables over the particle's bounding box (2-D tables of atan
+//! terms, then a few flops per vertex, shared by the cells around each vertex), so a particle
+//! costs O(n²) transcendentals for n cells across.
+//! The result agrees with a converged quadrature to 3e-13 of a cell or better for r/Δ ≤ 8
+//! (tests), conserves the sphere volume to round-off and is a smooth function of the particle
+//! position (no sampling noise as the particle crosses cells). Slivers below 1e-9 of a cell,
+//! where the signed sum's round-off would dominate, use the quadrature [`sphere_box_volume`]; [`compute_reference`] keeps the
+//! former all-quadrature routine for tests and the benchmark (`benches/occupancy.rs`).
 //! General shapes are sampled with point-inside queries (`samples_per_axis`³ points per cell).
 //! Periodic axes wrap; on wall axes control volumes outside the domain are dropped. Only the
-//! cells inside a particle's bounding box are visited.
+//! cells inside a particle's bounding box are visited. Particles are processed in parallel
+//! (rayon) into per-chunk buffers joined in particle order, so the output does not depend on
+//! the thread count.
+
+use rayon::prelude::*;
 
 use crate::CouplerError;
 
@@ -320,9 +331,28 @@ fn bounding_radius(b: &Body) -> f64 {
     }
 }
 
-/// Computes the occupancy of all particles at the four locations into `out` (buffers are
-/// cleared and reused, so after the first call nothing allocates unless the particles touch
-/// more cells than before). Call [`validate_bodies`] once beforehand on untrusted input.
+/// Reusable buffers of [`compute_with`]: per-chunk entry lists and the per-particle tables of
+/// the closed-form sphere integration. Keep one per caller and pass it every step; after the
+/// first call nothing allocates unless the particles touch more cells than before.
+#[derive(Debug, Clone, Default)]
+pub struct OccupancyScratch {
+    chunks: Vec<ChunkScratch>,
+}
+
+/// One parallel work item: a contiguous run of particles, their entries and table space.
+#[derive(Debug, Clone, Default)]
+struct ChunkScratch {
+    out: [SparseFractions; 4],
+    tab: SphereTables,
+}
+
+/// Chunks per rayon thread: enough that unequal particle sizes balance across threads.
+const CHUNKS_PER_THREAD: usize = 8;
+
+/// Computes the occupancy of all particles at the four locations into `out`. A convenience
+/// for one-off use (tests, verification): it builds a fresh [`OccupancyScratch`] each call;
+/// time-stepping code calls [`compute_with`] with a kept scratch instead. Call
+/// [`validate_bodies`] once beforehand on untrusted input.
 pub fn compute(
     grid: &GridSpec,
     params: &OccupancyParams,
@@ -335,13 +365,69 @@ pub fn compute(
         params,
         centres_m.len().min(bodies.len()),
         |p| (centres_m[p], bodies[p]),
+        &mut OccupancyScratch::default(),
         out,
     );
 }
 
-/// As [`compute`], with particle `p`'s centre and body given by `particle(p)` for
-/// `p in 0..n` (lets a backend describe its particles without building arrays each step).
-pub fn compute_with<'a>(
+/// Computes the occupancy of particles `0..n` (centre and body of `p` given by `particle(p)`)
+/// at the four locations into `out`, in parallel over particles (rayon). `out` holds, per
+/// location, the entries in particle order and within a particle sorted by cell; it is
+/// bitwise the same for any thread count (each particle's entries are computed by the same
+/// arithmetic whichever thread runs it, and the chunks are joined in particle order).
+/// Buffers in `scratch` and `out` are cleared and reused, so after the first call nothing
+/// allocates unless the particles touch more cells than before.
+pub fn compute_with<'a, F>(
+    grid: &GridSpec,
+    params: &OccupancyParams,
+    n: usize,
+    particle: F,
+    scratch: &mut OccupancyScratch,
+    out: &mut Occupancy,
+) where
+    F: Fn(usize) -> ([f64; 3], Body<'a>) + Sync,
+{
+    let chunks = n.min(rayon::current_num_threads() * CHUNKS_PER_THREAD).max(1);
+    let per_chunk = n.div_ceil(chunks).max(1);
+    if scratch.chunks.len() < chunks {
+        scratch.chunks.resize_with(chunks, ChunkScratch::default);
+    }
+    scratch.chunks[..chunks].par_iter_mut().enumerate().for_each(|(ci, ch)| {
+        for s in &mut ch.out {
+            s.clear();
+        }
+        for p in ci * per_chunk..((ci + 1) * per_chunk).min(n) {
+            let (c, b) = particle(p);
+            for loc in LOCATIONS {
+                let s = &mut ch.out[loc.index()];
+                match b {
+                    Body::Sphere { radius_m } => {
+                        sphere_at(grid, loc, p as u32, c, radius_m, &mut ch.tab, s)
+                    }
+                    Body::General { shape, orientation } => {
+                        general_at(grid, params, loc, p as u32, c, shape, orientation, s)
+                    }
+                }
+            }
+        }
+    });
+    for (l, s) in out.at.iter_mut().enumerate() {
+        s.clear();
+        for ch in &scratch.chunks[..chunks] {
+            let o = &ch.out[l];
+            s.particle.extend_from_slice(&o.particle);
+            s.cell.extend_from_slice(&o.cell);
+            s.fraction.extend_from_slice(&o.fraction);
+        }
+    }
+}
+
+/// The former implementation, kept as the reference: serial, every cut sphere cell
+/// integrated by [`sphere_box_volume`] (Gauss–Legendre over z of the exact disk–rectangle
+/// area, accurate to ~3e-6 of a cell). Same entries in the same order as [`compute_with`];
+/// tens of times slower (`cargo bench -p coupler --bench occupancy` measures both). For tests
+/// and the benchmark only.
+pub fn compute_reference<'a>(
     grid: &GridSpec,
     params: &OccupancyParams,
     n: usize,
@@ -353,26 +439,30 @@ pub fn compute_with<'a>(
         s.clear();
         for p in 0..n {
             let (c, b) = particle(p);
-            particle_at(grid, params, loc, p as u32, c, &b, s);
+            match b {
+                Body::Sphere { radius_m } => {
+                    let (lo, hi) = cell_range(grid, loc, c, radius_m);
+                    visit_cells(grid, loc, p as u32, c, radius_m, lo, hi, s, |_, bl, bh, far2| {
+                        if far2 <= radius_m * radius_m {
+                            1.0
+                        } else {
+                            sphere_box_volume(bl, bh, radius_m) / grid.cell_volume_m3()
+                        }
+                    });
+                }
+                Body::General { shape, orientation } => {
+                    general_at(grid, params, loc, p as u32, c, shape, orientation, s)
+                }
+            }
         }
     }
 }
 
-/// Adds the entries of one particle at one location to `out`.
-fn particle_at(
-    grid: &GridSpec,
-    params: &OccupancyParams,
-    loc: Location,
-    p: u32,
-    c: [f64; 3],
-    body: &Body,
-    out: &mut SparseFractions,
-) {
+/// Range `lo..=hi` of unwrapped indices at `loc` whose control volume
+/// `[(i+o-½)Δ, (i+o+½)Δ]` meets `[c-r, c+r]` on each axis.
+fn cell_range(grid: &GridSpec, loc: Location, c: [f64; 3], r: f64) -> ([i64; 3], [i64; 3]) {
     let h = grid.spacing_m;
-    let r = bounding_radius(body);
     let o = loc.offset();
-    let dims = grid.dims(loc);
-    // Range of unwrapped indices whose control volume [(i+o-½)Δ, (i+o+½)Δ] meets [c-r, c+r].
     let mut lo = [0i64; 3];
     let mut hi = [0i64; 3];
     for a in 0..3 {
@@ -380,8 +470,38 @@ fn particle_at(
         lo[a] = (x - r / h).floor() as i64;
         hi[a] = (x + r / h).floor() as i64;
     }
+    (lo, hi)
+}
+
+/// Lower bound of the control volume with unwrapped index `u` along `a`, relative to the
+/// particle centre `c`, m (unwrapped indices, so this is the minimum image).
+#[inline]
+fn lower_bound(grid: &GridSpec, o: f64, a: usize, u: i64, c: f64) -> f64 {
+    grid.origin_m[a] + (u as f64 + o - 0.5) * grid.spacing_m - c
+}
+
+/// Visits the control volumes of `lo..=hi` that meet the ball of radius `r` about `c` in
+/// increasing wrapped index (so the particle's entries come out sorted by cell), dropping
+/// those outside a wall axis, and pushes `fraction(v, lo_m, hi_m, far2)` when positive, where
+/// `v` is the offset from `lo`, `lo_m`/`hi_m` the bounds relative to `c` and `far2` the
+/// squared distance of the farthest corner.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn visit_cells(
+    grid: &GridSpec,
+    loc: Location,
+    p: u32,
+    c: [f64; 3],
+    r: f64,
+    lo: [i64; 3],
+    hi: [i64; 3],
+    out: &mut SparseFractions,
+    mut fraction: impl FnMut([usize; 3], [f64; 3], [f64; 3], f64) -> f64,
+) {
+    let h = grid.spacing_m;
+    let o = loc.offset();
+    let dims = grid.dims(loc);
     let r2 = r * r;
-    // Visit cells in increasing wrapped index, so each particle's entries are sorted by cell.
     let order = |a: usize| sorted_range(lo[a], hi[a], dims[a], grid.periodic[a]);
     for k in order(2) {
         let Some(kw) = wrap(k, dims[2], grid.periodic[2]) else { continue };
@@ -390,11 +510,7 @@ fn particle_at(
             for i in order(0) {
                 let Some(iw) = wrap(i, dims[0], grid.periodic[0]) else { continue };
                 let u = [i, j, k];
-                // Control-volume bounds relative to the particle centre (unwrapped indices, so
-                // this is the minimum image).
-                let bl: [f64; 3] = std::array::from_fn(|a| {
-                    grid.origin_m[a] + (u[a] as f64 + o[a] - 0.5) * h - c[a]
-                });
+                let bl: [f64; 3] = std::array::from_fn(|a| lower_bound(grid, o[a], a, u[a], c[a]));
                 let bh: [f64; 3] = std::array::from_fn(|a| bl[a] + h);
                 let mut near2 = 0.0;
                 let mut far2 = 0.0;
@@ -413,18 +529,8 @@ fn particle_at(
                 if near2 >= r2 {
                     continue;
                 }
-                let frac = match body {
-                    Body::Sphere { radius_m } => {
-                        if far2 <= r2 {
-                            1.0
-                        } else {
-                            sphere_box_volume(bl, bh, *radius_m) / (h * h * h)
-                        }
-                    }
-                    Body::General { shape, orientation } => {
-                        sampled_fraction(*shape, *orientation, bl, h, params.samples_per_axis)
-                    }
-                };
+                let v = std::array::from_fn(|a| (u[a] - lo[a]) as usize);
+                let frac = fraction(v, bl, bh, far2);
                 if frac > 0.0 {
                     let lin = iw + dims[0] * (jw + dims[1] * kw);
                     out.push(p, lin as u32, frac.min(1.0));
@@ -432,6 +538,189 @@ fn particle_at(
             }
         }
     }
+}
+
+/// Adds the entries of one general (point-sampled) particle at one location to `out`.
+#[allow(clippy::too_many_arguments)]
+fn general_at(
+    grid: &GridSpec,
+    params: &OccupancyParams,
+    loc: Location,
+    p: u32,
+    c: [f64; 3],
+    shape: &dyn InsideQuery,
+    orientation: [f64; 4],
+    out: &mut SparseFractions,
+) {
+    let r = shape.bounding_radius_m();
+    let (lo, hi) = cell_range(grid, loc, c, r);
+    let h = grid.spacing_m;
+    visit_cells(grid, loc, p, c, r, lo, hi, out, |_, bl, _, _| {
+        sampled_fraction(shape, orientation, bl, h, params.samples_per_axis)
+    });
+}
+
+/// Per-particle tables of the closed-form sphere integration (lengths in cells, Δ = 1).
+///
+/// Along each axis the vertex coordinates `x_v` (control-volume bounds relative to the
+/// centre, `v = 0..=m`) and, for the reflection formula, `|x_v|` plus a trailing 0. With
+/// `V₊(a, b, c)` the ball volume in the orthant `{x>a, y>b, z>c}` for `a, b, c ≥ 0`:
+/// `V₊ = E(a,b) − abc − G(a,c) − G(b,c) − C(c)` (see [`ball_orthant_e`]), so the 2-D tables
+/// `E`, `G` and the 1-D `C` give every `V₊` in a few flops (`vplus`, shared by the cells
+/// around each vertex), and a cut cell is a signed sum of 8 to 27 of them (see [`sphere_at`]).
+#[derive(Debug, Clone, Default)]
+struct SphereTables {
+    /// Vertex coordinates relative to the centre, cells; `m + 1` per axis.
+    x: [Vec<f64>; 3],
+    /// `|x|` then 0; `m + 2` per axis.
+    abs: [Vec<f64>; 3],
+    /// `E(|x|, |y|)`, `(m₀+2)·(m₁+2)`, row-major in x.
+    exy: Vec<f64>,
+    /// `G(|x|, |z|)`, `(m₀+2)·(m₂+2)`.
+    gxz: Vec<f64>,
+    /// `G(|y|, |z|)`, `(m₁+2)·(m₂+2)`.
+    gyz: Vec<f64>,
+    /// `C(|z|)`, `m₂+2`.
+    cz: Vec<f64>,
+    /// `V₊` over the augmented lattice, `(m₀+2)(m₁+2)(m₂+2)`, x slowest.
+    vplus: Vec<f64>,
+}
+
+/// Below this fraction a cut cell is integrated by the quadrature [`sphere_box_volume`]
+/// instead of the signed sum of orthant volumes (terms of up to (r/Δ)³ cell volumes), whose
+/// absolute round-off, measured 5e-14 (r/Δ = 4.5) to 3e-13 (r/Δ = 8) of a cell, would be a
+/// large part of a value this small. The quadrature keeps such slivers accurate relatively
+/// (~1e-4) and positive, so the set of entries is the same as the reference's; the switch
+/// changes φ by less than 1e-12.
+const CORNER_SUM_MIN_FRACTION: f64 = 1e-9;
+
+/// Adds the entries of one sphere at one location to `out`: cells whose far corner is inside
+/// are exactly 1; cut cells get the exact sphere–box volume from closed-form orthant volumes.
+fn sphere_at(
+    grid: &GridSpec,
+    loc: Location,
+    p: u32,
+    c: [f64; 3],
+    r: f64,
+    t: &mut SphereTables,
+    out: &mut SparseFractions,
+) {
+    let h = grid.spacing_m;
+    let o = loc.offset();
+    let (lo, hi) = cell_range(grid, loc, c, r);
+    let rn = r / h;
+    let rn2 = rn * rn;
+    let m: [usize; 3] = std::array::from_fn(|a| (hi[a] - lo[a] + 1) as usize);
+    let na: [usize; 3] = std::array::from_fn(|a| m[a] + 2);
+    for a in 0..3 {
+        t.x[a].clear();
+        t.abs[a].clear();
+        for v in 0..=m[a] {
+            let x = lower_bound(grid, o[a], a, lo[a] + v as i64, c[a]) / h;
+            t.x[a].push(x);
+            t.abs[a].push(x.abs());
+        }
+        t.abs[a].push(0.0);
+    }
+    let [ax, ay, az] = &t.abs;
+    fill_2d(&mut t.exy, ax, ay, rn, ball_orthant_e);
+    fill_2d(&mut t.gxz, ax, az, rn, ball_orthant_g);
+    fill_2d(&mut t.gyz, ay, az, rn, ball_orthant_g);
+    t.cz.clear();
+    t.cz.extend(az.iter().map(|&z| {
+        if z < rn { std::f64::consts::FRAC_PI_4 * z * (rn2 - z * z / 3.0) } else { 0.0 }
+    }));
+    t.vplus.clear();
+    for (ix, &a) in ax.iter().enumerate() {
+        for (iy, &b) in ay.iter().enumerate() {
+            let e = t.exy[ix * na[1] + iy];
+            let ab2 = a * a + b * b;
+            for (iz, &cc) in az.iter().enumerate() {
+                let v = if ab2 + cc * cc < rn2 {
+                    e - a * b * cc - t.gxz[ix * na[2] + iz] - t.gyz[iy * na[2] + iz] - t.cz[iz]
+                } else {
+                    0.0
+                };
+                t.vplus.push(v);
+            }
+        }
+    }
+    // A cut cell is Σ over the product of per-axis terms of w·V₊: along an axis the interval
+    // [x₀, x₁] is [x>x₀] − [x>x₁] for x₀ ≥ 0, its mirror [x>|x₁|] − [x>|x₀|] for x₁ ≤ 0, and
+    // (whole axis = 2·[x>0]) − [x>|x₀|] − [x>x₁] when it straddles 0, so only V₊ of orthants
+    // on the far side of the cell appear (small values, little cancellation).
+    let terms = |a: usize, v: usize| -> ([(usize, f64); 3], usize) {
+        let (x0, x1) = (t.x[a][v], t.x[a][v + 1]);
+        if x0 >= 0.0 {
+            ([(v, 1.0), (v + 1, -1.0), (0, 0.0)], 2)
+        } else if x1 <= 0.0 {
+            ([(v + 1, 1.0), (v, -1.0), (0, 0.0)], 2)
+        } else {
+            ([(m[a] + 1, 2.0), (v, -1.0), (v + 1, -1.0)], 3)
+        }
+    };
+    let vplus = &t.vplus;
+    let r2 = r * r;
+    visit_cells(grid, loc, p, c, r, lo, hi, out, |v, bl, bh, far2| {
+        if far2 <= r2 {
+            return 1.0;
+        }
+        let ((tx, nx), (ty, ny), (tz, nz)) = (terms(0, v[0]), terms(1, v[1]), terms(2, v[2]));
+        let mut f = 0.0;
+        for &(ix, wx) in &tx[..nx] {
+            for &(iy, wy) in &ty[..ny] {
+                let row = (ix * na[1] + iy) * na[2];
+                let mut sz = 0.0;
+                for &(iz, wz) in &tz[..nz] {
+                    sz += wz * vplus[row + iz];
+                }
+                f += wx * wy * sz;
+            }
+        }
+        if f < CORNER_SUM_MIN_FRACTION { sphere_box_volume(bl, bh, r) / (h * h * h) } else { f }
+    });
+}
+
+/// Fills `out[i·len(b) + j] = f(a_i, b_j, r)` where `a_i² + b_j² < r²`, else 0.
+fn fill_2d(out: &mut Vec<f64>, a: &[f64], b: &[f64], r: f64, f: fn(f64, f64, f64) -> f64) {
+    out.clear();
+    let r2 = r * r;
+    for &x in a {
+        for &y in b {
+            out.push(if x * x + y * y < r2 { f(x, y, r) } else { 0.0 });
+        }
+    }
+}
+
+/// `E(a, b)`, for `a, b ≥ 0` with `a² + b² < r²`: the antiderivative F(z) of the quadrant
+/// area `Q(z) = |{x>a, y>b, x²+y² < r²−z²}|` evaluated at the top `z₁ = √(r²−a²−b²)` where Q
+/// vanishes, so that `V₊(a,b,c) = ∫_c^{z₁} Q dz = E(a,b) − (abc + G(a,c) + G(b,c) + C(c))`
+/// with `C(c) = (π/4)(r²c − c³/3)` and F(c) split into its a-, b- and shared parts.
+///
+/// Derivation: `Q = ½ρ²(π/2 − asin(a/ρ) − asin(b/ρ)) − ½(a√(ρ²−a²) + b√(ρ²−b²)) + ab` with
+/// `ρ² = r² − z²`; the asin terms integrate by parts to atan forms
+/// (∫dz/((r²−z²)√(R²−z²)) = atan(az/(r√(R²−z²)))/(ar), R² = r²−a²). Checked against direct
+/// numerical integration at 30 digits (mpmath) and by the tests below. The two atan terms
+/// of the top, atan(az₁/(rb)) + atan(bz₁/(ra)), are one, atan2(rz₁, ab) (their product
+/// z₁²/r² is below 1), which also gives the octant πr³/6 at a = b = 0.
+fn ball_orthant_e(a: f64, b: f64, r: f64) -> f64 {
+    let r2 = r * r;
+    let z1 = (r2 - a * a - b * b).max(0.0).sqrt();
+    a * b * z1 / 3.0
+        - a * ((r2 - a * a) / 6.0 + r2 / 3.0) * z1.atan2(b)
+        - b * ((r2 - b * b) / 6.0 + r2 / 3.0) * z1.atan2(a)
+        + r2 * r / 3.0 * (r * z1).atan2(a * b)
+}
+
+/// `G(t, c)`, for `t, c ≥ 0` with `t² + c² < r²`: the part of F(c) (see [`ball_orthant_e`])
+/// that depends on one lateral bound t, `−(t/2)∫√(R²−z²)dz − ½∫(r²−z²)asin(t/ρ)dz` at `z = c`,
+/// with `s = √(r²−t²−c²)`, `R² = r²−t²`.
+fn ball_orthant_g(t: f64, c: f64, r: f64) -> f64 {
+    let r2 = r * r;
+    let s = (r2 - t * t - c * c).max(0.0).sqrt();
+    let v = c * (r2 - c * c / 3.0);
+    -(t * c * s) / 3.0 - t * (3.0 * r2 - t * t) / 6.0 * c.atan2(s) - 0.5 * v * t.atan2(s)
+        + r2 * r / 3.0 * (t * c).atan2(r * s)
 }
 
 /// The unwrapped indices `lo..=hi` in increasing order of their wrapped index (on a periodic
@@ -517,9 +806,12 @@ const GL_W: [f64; 8] = [
 ];
 
 /// Volume of the intersection of the sphere of radius `r` at the origin with the box
-/// `[lo, hi]`, m³: ∫ A(z) dz with A the exact disk–rectangle area, integrated by Gauss–Legendre
-/// on the sub-intervals between the z where the disk radius √(r²−z²) equals the distance to a
-/// rectangle edge line or corner (A is analytic in between).
+/// `[lo, hi]`, m³: ∫ A(z) dz with A the exact disk–rectangle area, integrated by 8-point
+/// Gauss–Legendre on the sub-intervals between the z where the disk radius √(r²−z²) equals the
+/// distance to a rectangle edge line or corner (A is analytic in between). A behaves like
+/// (z − z₀)^{3/2} at those tangency points, which limits the rule to ~3e-6 of the box volume
+/// for boxes of size r/2 (measured against a graded, converged version in the tests); the
+/// occupancy uses it only for slivers, where its absolute error is at most ~1e-12 of a cell.
 pub fn sphere_box_volume(lo: [f64; 3], hi: [f64; 3], r: f64) -> f64 {
     let za = lo[2].max(-r);
     let zb = hi[2].min(r);
@@ -767,6 +1059,238 @@ mod tests {
                 "s {s}: {} vs sampled {reference}",
                 vals[s]
             );
+        }
+    }
+
+    /// Deterministic uniform numbers in [0, 1) (a 64-bit LCG; no dependency needed).
+    fn lcg(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        (*s >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The reference quadrature of [`sphere_box_volume`] converged: every interval between
+    /// breakpoints is split into pieces halving towards both ends (30 levels), which resolves
+    /// the (z − z₀)^{3/2} behaviour of A(z) at the tangency points that limits the plain
+    /// 8-point rule to ~1e-6 of a cell.
+    fn sphere_box_volume_converged(lo: [f64; 3], hi: [f64; 3], r: f64) -> f64 {
+        let za = lo[2].max(-r);
+        let zb = hi[2].min(r);
+        if za >= zb {
+            return 0.0;
+        }
+        let r2 = r * r;
+        let mut bp = vec![za, zb];
+        let mut add = |d2: f64| {
+            if d2 < r2 {
+                let z = (r2 - d2).sqrt();
+                bp.extend([z, -z].into_iter().filter(|&zz| zz > za && zz < zb));
+            }
+        };
+        for x in [lo[0], hi[0]] {
+            add(x * x);
+            for y in [lo[1], hi[1]] {
+                add(x * x + y * y);
+            }
+        }
+        for y in [lo[1], hi[1]] {
+            add(y * y);
+        }
+        bp.sort_by(f64::total_cmp);
+        let f = |z: f64| disk_rect_area((r2 - z * z).max(0.0).sqrt(), lo[0], hi[0], lo[1], hi[1]);
+        let gl = |a: f64, b: f64| {
+            let (m, hw) = (0.5 * (a + b), 0.5 * (b - a));
+            hw * (0..8).map(|q| GL_W[q] * f(m + hw * GL_X[q])).sum::<f64>()
+        };
+        let mut vol = 0.0;
+        for w in bp.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let mid = 0.5 * (a + b);
+            let (mut x, mut y) = (mid, mid);
+            for _ in 0..30 {
+                let (xn, yn) = (a + 0.5 * (x - a), b - 0.5 * (b - y));
+                vol += gl(xn, x) + gl(y, yn);
+                (x, y) = (xn, yn);
+            }
+            vol += gl(a, x) + gl(y, b);
+        }
+        vol
+    }
+
+    /// Every cut cell of spheres at random sub-cell positions, r/Δ from 0.3 to 8, at the
+    /// four locations: the closed form agrees with the converged quadrature to 2e-12 of the
+    /// cell volume (measured worst 3e-13 at r/Δ = 8, 4e-15 at 2: the round-off of the signed
+    /// sum grows like (r/Δ)³; the test prints the worst per radius), and fully covered cells
+    /// are exactly 1. For φ ≥ 1 % that is 2e-10 relative.
+    #[test]
+    fn closed_form_matches_converged_quadrature() {
+        let mut seed = 11u64;
+        let g = grid(40, 1.0, true);
+        let mut checked = 0;
+        for (rn, positions) in
+            [(0.3, 20), (0.8, 20), (2.0, 6), (3.3, 2), (4.5, 1), (6.5, 1), (8.0, 1)]
+        {
+            let mut worst = 0.0f64;
+            for _ in 0..positions {
+                let c = [[20.0 + lcg(&mut seed), 20.0 + lcg(&mut seed), 20.0 + lcg(&mut seed)]];
+                let mut occ = Occupancy::default();
+                compute(
+                    &g,
+                    &OccupancyParams::default(),
+                    &c,
+                    &[Body::Sphere { radius_m: rn }],
+                    &mut occ,
+                );
+                for loc in LOCATIONS {
+                    let f = occ.get(loc);
+                    let off = loc.offset();
+                    for (&cell, &phi) in f.cell.iter().zip(&f.fraction) {
+                        let idx = g.unlinear(loc, cell as usize);
+                        let lo: [f64; 3] =
+                            std::array::from_fn(|a| idx[a] as f64 + off[a] - 0.5 - c[0][a]);
+                        let hi = lo.map(|x| x + 1.0);
+                        let far2: f64 = (0..3).map(|a| lo[a].abs().max(hi[a].abs()).powi(2)).sum();
+                        if far2 <= rn * rn {
+                            assert_eq!(phi, 1.0);
+                            continue;
+                        }
+                        let reference = sphere_box_volume_converged(lo, hi, rn);
+                        assert!(
+                            (phi - reference).abs() <= 2e-12,
+                            "r/Δ {rn} {loc:?} box {lo:?}: {phi} vs converged {reference}"
+                        );
+                        worst = worst.max((phi - reference).abs());
+                        checked += 1;
+                    }
+                }
+            }
+            println!("r/Δ {rn}: worst |φ − φ_converged| {worst:.1e}");
+        }
+        assert!(checked > 3000, "only {checked} cut cells checked");
+    }
+
+    /// A random mixture (three sizes, spheres crossing the periodic boundaries and the walls):
+    /// the fast routine gives the reference's entries in the reference's order, fully covered
+    /// cells bitwise equal, and fractions within the reference's own quadrature error (worst
+    /// 2.6e-6 of a cell against the converged quadrature, measured at r/Δ = 2).
+    #[test]
+    fn fast_routine_reproduces_the_reference_entries() {
+        for periodic in [true, false] {
+            let g = GridSpec {
+                n: [24, 20, 16],
+                spacing_m: 0.1,
+                origin_m: [-0.3, 0.2, 0.0],
+                periodic: [periodic, false, periodic],
+            };
+            let mut seed = 5u64;
+            let l = g.length_m();
+            let (centres, bodies): (Vec<[f64; 3]>, Vec<Body>) = (0..40)
+                .map(|k| {
+                    let r = [0.2, 0.4, 0.6][k % 3] + 0.01 * lcg(&mut seed);
+                    let c = std::array::from_fn(|a| g.origin_m[a] + l[a] * lcg(&mut seed));
+                    (c, Body::Sphere { radius_m: r })
+                })
+                .unzip();
+            let mut fast = Occupancy::default();
+            let mut old = Occupancy::default();
+            let params = OccupancyParams::default();
+            compute(&g, &params, &centres, &bodies, &mut fast);
+            compute_reference(&g, &params, 40, |p| (centres[p], bodies[p]), &mut old);
+            for loc in LOCATIONS {
+                let (f, o) = (fast.get(loc), old.get(loc));
+                assert_eq!(f.particle, o.particle, "{loc:?}");
+                assert_eq!(f.cell, o.cell, "{loc:?}");
+                for (a, b) in f.fraction.iter().zip(&o.fraction) {
+                    assert!(if *b == 1.0 { *a == 1.0 } else { (a - b).abs() < 5e-6 }, "{a} vs {b}");
+                }
+            }
+        }
+    }
+
+    /// Σφ telescopes to the sum of orthant volumes at the bounding corners, so the closed
+    /// form conserves the sphere volume to round-off (the quadrature only to ~1e-7).
+    #[test]
+    fn closed_form_conserves_volume_to_round_off() {
+        for d_over_h in [4.0, 8.0, 16.0] {
+            let h = 1.0 / d_over_h;
+            let g = grid(40, h, true);
+            let c = [[1.234_567, 2.345_678, 1.987_654]];
+            let mut occ = Occupancy::default();
+            compute(
+                &g,
+                &OccupancyParams::default(),
+                &c,
+                &[Body::Sphere { radius_m: 0.5 }],
+                &mut occ,
+            );
+            let v = 4.0 / 3.0 * std::f64::consts::PI * 0.125;
+            for loc in LOCATIONS {
+                let e = (occ.volume_m3(&g, loc, 0) - v) / v;
+                assert!(e.abs() < 1e-12, "D/Δ {d_over_h} {loc:?}: relative error {e:e}");
+            }
+        }
+    }
+
+    /// The output is bitwise the same for 1, 2 and 3 rayon threads, with spheres and a
+    /// sampled shape, and a reused scratch (also after the particle count changes) gives the
+    /// same as a fresh one.
+    #[test]
+    fn output_is_bitwise_identical_for_any_thread_count() {
+        let g = GridSpec {
+            n: [30, 24, 20],
+            spacing_m: 0.1,
+            origin_m: [0.0; 3],
+            periodic: [true, false, true],
+        };
+        let cube = Cube(0.25);
+        let mut seed = 9u64;
+        let n = 57;
+        let items: Vec<([f64; 3], f64, [f64; 4])> = (0..n)
+            .map(|_| {
+                let c = [3.0 * lcg(&mut seed), 2.4 * lcg(&mut seed), 2.0 * lcg(&mut seed)];
+                let a = lcg(&mut seed);
+                (c, 0.15 + 0.4 * lcg(&mut seed), [0.0, (a / 2.0).sin(), 0.0, (a / 2.0).cos()])
+            })
+            .collect();
+        let particle = |p: usize| {
+            let (c, r, q) = items[p];
+            if p % 7 == 3 {
+                (c, Body::General { shape: &cube as &dyn InsideQuery, orientation: q })
+            } else {
+                (c, Body::Sphere { radius_m: r })
+            }
+        };
+        let params = OccupancyParams::default();
+        let run = |threads: usize, scratch: &mut OccupancyScratch, count: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a rayon pool of 1 to 3 threads can be built");
+            let mut out = Occupancy::default();
+            pool.install(|| compute_with(&g, &params, count, particle, scratch, &mut out));
+            out
+        };
+        let mut scratch = OccupancyScratch::default();
+        let one = run(1, &mut scratch, n);
+        assert!(one.at.iter().all(|s| !s.is_empty()));
+        for threads in [2, 3] {
+            let out = run(threads, &mut scratch, n);
+            for (a, b) in one.at.iter().zip(&out.at) {
+                assert_eq!(a.particle, b.particle);
+                assert_eq!(a.cell, b.cell);
+                assert!(
+                    a.fraction.iter().zip(&b.fraction).all(|(x, y)| x.to_bits() == y.to_bits())
+                );
+            }
+        }
+        let fewer = run(2, &mut scratch, 20);
+        let fresh = run(2, &mut OccupancyScratch::default(), 20);
+        assert_eq!(fewer, fresh);
+        assert!(fewer.at[0].particle.iter().all(|&p| p < 20));
+        let mut ref_out = Occupancy::default();
+        compute_reference(&g, &params, n, particle, &mut ref_out);
+        for (a, b) in one.at.iter().zip(&ref_out.at) {
+            assert_eq!(a.particle, b.particle);
+            assert_eq!(a.cell, b.cell);
         }
     }
 }

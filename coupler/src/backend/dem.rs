@@ -16,7 +16,9 @@ use parry3d_f64::shape::Shape;
 use super::{DemBackend, GridDescription, ParticleProperties, check_len};
 use crate::CouplerError;
 use crate::backend::fluid::to_message;
-use crate::occupancy::{self, Body, GridSpec, InsideQuery, Occupancy, OccupancyParams};
+use crate::occupancy::{
+    self, Body, GridSpec, InsideQuery, Occupancy, OccupancyParams, OccupancyScratch,
+};
 use crate::schema::{self, DemDiagnostics, HydroLoads, ParticleKinematics, StepControl};
 
 /// Point-inside query of a parry shape (the DEM's convex particles).
@@ -44,6 +46,7 @@ pub struct DemAdapter {
     params: OccupancyParams,
     grid: Option<GridSpec>,
     occ: Occupancy,
+    occ_scratch: OccupancyScratch,
     ext_f: Vec<Vec3>,
     ext_t: Vec<Vec3>,
     contact_impulse: Vec<Vec3>,
@@ -112,6 +115,7 @@ impl DemAdapter {
             params,
             grid: None,
             occ: Occupancy::default(),
+            occ_scratch: OccupancyScratch::default(),
             ext_f: vec![Vec3::zeros(); n],
             ext_t: vec![Vec3::zeros(); n],
             contact_impulse: vec![Vec3::zeros(); n],
@@ -161,6 +165,7 @@ impl DemAdapter {
                 };
                 ([x.x, x.y, x.z], body)
             },
+            &mut self.occ_scratch,
             &mut self.occ,
         );
         to_message(grid, &self.occ, step, &mut self.occ_msg);

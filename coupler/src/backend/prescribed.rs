@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use super::{DemBackend, GridDescription, ParticleProperties};
 use crate::CouplerError;
 use crate::backend::fluid::{empty_occupancy_message, to_message};
-use crate::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams};
+use crate::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams, OccupancyScratch};
 use crate::schema::{self, DemDiagnostics, HydroLoads, ParticleKinematics, StepControl};
 
 /// One prescribed sphere: `(id, radius_m, density_kg_m3, position_m, velocity_m_s, omega_rad_s)`.
@@ -23,6 +23,7 @@ pub struct PrescribedSpheres {
     omega_rad_s: Vec<[f64; 3]>,
     grid: Option<GridSpec>,
     occ: Occupancy,
+    occ_scratch: OccupancyScratch,
     occ_msg: schema::Occupancy,
     last_loads: Vec<f64>,
 }
@@ -47,6 +48,7 @@ impl PrescribedSpheres {
             omega_rad_s: spheres.iter().map(|s| s.5).collect(),
             grid: None,
             occ: Occupancy::default(),
+            occ_scratch: OccupancyScratch::default(),
             occ_msg: empty_occupancy_message(),
             last_loads: Vec::new(),
         })
@@ -69,6 +71,7 @@ impl PrescribedSpheres {
             &OccupancyParams::default(),
             pos.len(),
             |k| (pos[k], Body::Sphere { radius_m: rad[k] }),
+            &mut self.occ_scratch,
             &mut self.occ,
         );
         to_message(g, &self.occ, step, &mut self.occ_msg);
