@@ -162,6 +162,25 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     pub fn kinematics(&self) -> &ParticleKinematics {
         &self.kinematics
     }
+    /// The fluid state now (velocity, pressure, ρ̄), from the fluid side, for outputs.
+    pub fn fluid_snapshot(
+        &mut self,
+    ) -> Result<crate::schema::snapshot::FluidSnapshot, CouplerError> {
+        let snap = self.fluid.snapshot(self.step)?;
+        let n = snap.padded_len();
+        let arrays = [
+            ("snapshot.velocity_x_m_s", &snap.velocity_x_m_s),
+            ("snapshot.velocity_y_m_s", &snap.velocity_y_m_s),
+            ("snapshot.velocity_z_m_s", &snap.velocity_z_m_s),
+            ("snapshot.pressure_pa", &snap.pressure_pa),
+            ("snapshot.density_kg_m3", &snap.density_kg_m3),
+        ];
+        for (what, a) in arrays {
+            crate::backend::check_len("fluid", self.step, what, a.len(), n)?;
+        }
+        Ok(snap)
+    }
+
     /// Stage wall times so far.
     pub fn totals(&self) -> &StageTotals {
         &self.totals
@@ -557,28 +576,40 @@ fn drive<F: FluidBackend, D: DemBackend>(
         ),
         None => None,
     };
-    let mut observe = |c: &Coupling<F, D>| -> Result<(), CouplerError> {
+    let mut observe = |c: &mut Coupling<F, D>| -> Result<(), CouplerError> {
         if let Some(o) = outputs.as_mut() {
+            // The fluid fields live on the fluid side (another thread or process): fetched as
+            // a snapshot message only when a stress map or a VTK file is due.
+            let snapshot =
+                if o.wants_fluid(c.steps(), c.t_s()) { Some(c.fluid_snapshot()?) } else { None };
+            let fields = snapshot.map(|s| {
+                let velocity = [s.velocity_x_m_s.0, s.velocity_y_m_s.0, s.velocity_z_m_s.0];
+                (velocity, s.pressure_pa.0, s.density_kg_m3.0)
+            });
+            let fluid = fields.as_ref().map(|(v, p, r)| crate::output::vtk::FluidFields {
+                velocity_m_s: v,
+                pressure_pa: p,
+                density_kg_m3: r,
+                occupancy: None,
+            });
             let k = c.kinematics();
-            // The fluid fields live on the fluid side (another thread or process): the
-            // particle outputs are written here, the fluid VTK and stress maps are not.
             o.observe(
                 c.steps(),
                 c.t_s(),
                 k.positions_m.as_slice(),
                 Some(k.velocities_m_s.as_slice()),
-                None,
+                fluid.as_ref(),
             )?;
         }
         Ok(())
     };
-    observe(&c).map_err(at(&c))?;
+    observe(&mut c).map_err(at(&c))?;
     let mut last = None;
     while c.t_s() < duration * (1.0 - 1e-12) {
         let dt = c.next_dt(duration).map_err(at(&c))?;
         last = Some(c.step(dt).map_err(at(&c))?);
         progress.update(c.t_s(), c.steps());
-        observe(&c).map_err(at(&c))?;
+        observe(&mut c).map_err(at(&c))?;
     }
     let figures = match outputs.as_mut() {
         Some(o) => o.finish().map_err(at(&c))?,

@@ -12,6 +12,7 @@ use crate::exchange::{
     Exchange, FieldLayout, Handover, ParticleView, hydro_loads, mixture_momentum,
 };
 use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
+use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{self, FluidDiagnostics, HydroLoads, ParticleKinematics, StepControl};
 
 /// The fluid crate's padded layout: one ghost layer per side, x fastest; the same index
@@ -432,5 +433,19 @@ impl FluidBackend for FluidAdapter {
             }
         }
         Ok(self.report(kin.step, r, t0))
+    }
+
+    fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
+        let g = self.solver.grid();
+        let [u, v, w] = &self.state.velocity_m_s.c;
+        Ok(FluidSnapshot {
+            step,
+            n: g.n.map(|c| c as u32),
+            velocity_x_m_s: u.clone().into(),
+            velocity_y_m_s: v.clone().into(),
+            velocity_z_m_s: w.clone().into(),
+            pressure_pa: self.state.pressure_pa.clone().into(),
+            density_kg_m3: self.state.density_kg_m3.clone().into(),
+        })
     }
 }

@@ -24,6 +24,7 @@ pub mod prescribed;
 
 use crate::CouplerError;
 pub use crate::schema::handshake::{ExchangeReport, GridDescription, ParticleProperties};
+use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
     DemDiagnostics, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics, StepControl,
 };
@@ -51,6 +52,9 @@ pub trait FluidBackend: Send {
         kin: &ParticleKinematics,
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError>;
+    /// The current fluid state (velocity, pressure, ρ̄), for the run's outputs; `step` is the
+    /// number of steps taken.
+    fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError>;
 }
 
 /// The DEM side of a coupled run.
@@ -95,6 +99,9 @@ impl<T: FluidBackend + ?Sized> FluidBackend for Box<T> {
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError> {
         (**self).exchange(kin, occ)
+    }
+    fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
+        (**self).snapshot(step)
     }
 }
 

@@ -125,6 +125,15 @@ impl RunOutputs {
         })
     }
 
+    /// Whether [`RunOutputs::observe`] at `step`, `t_s` would use the fluid fields (a stress
+    /// map or a VTK file is due), so the caller fetches them only then.
+    pub fn wants_fluid(&self, step: u64, t_s: f64) -> bool {
+        let o = &self.opts;
+        let stress = self.stress.is_some() && t_s >= self.next_stress_s - 1e-9 * o.stress_every_s;
+        let vtk = self.vtk.is_some() && step.is_multiple_of(o.vtk_every_steps);
+        stress || vtk
+    }
+
     /// The size class of each particle (run order).
     pub fn classes_of_particles(&self) -> &[usize] {
         &self.class_of

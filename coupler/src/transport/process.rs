@@ -22,6 +22,7 @@ use crate::CouplerError;
 use crate::backend::{
     DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
 };
+use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
     DemDiagnostics, FaultKind, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics,
     SCHEMA_VERSION, Side, StepControl,
@@ -446,6 +447,14 @@ impl FluidBackend for FluidProcess {
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError> {
         self.exchanged(&Frame::Exchange { kinematics: kin.clone(), occupancy: occ.clone() })
+    }
+
+    fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
+        let req = Frame::Snapshot { step };
+        match self.child.call(&req)? {
+            Frame::FluidSnapshot { snapshot } => Ok(snapshot),
+            other => Err(self.child.unexpected(req.kind(), &other, "fluid_snapshot")),
+        }
     }
 }
 

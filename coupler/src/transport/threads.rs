@@ -14,6 +14,7 @@ use crate::CouplerError;
 use crate::backend::{
     DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
 };
+use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
     DemDiagnostics, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics, StepControl,
 };
@@ -22,11 +23,13 @@ enum FluidRequest {
     Start(Box<(ParticleProperties, ParticleKinematics, Occupancy)>),
     Advance(StepControl),
     Exchange(Box<(ParticleKinematics, Occupancy)>),
+    Snapshot(u64),
 }
 
 enum FluidReply {
     Exchanged(ExchangeReport),
     Advanced(Box<(HydroLoads, FluidDiagnostics)>),
+    Snapshot(Box<FluidSnapshot>),
 }
 
 enum DemRequest {
@@ -84,6 +87,9 @@ impl FluidThread {
                         FluidRequest::Exchange(b) => {
                             backend.exchange(&b.0, &b.1).map(FluidReply::Exchanged)
                         }
+                        FluidRequest::Snapshot(step) => {
+                            backend.snapshot(step).map(|x| FluidReply::Snapshot(Box::new(x)))
+                        }
                     };
                     if rep_tx.send(r).is_err() {
                         break;
@@ -127,7 +133,7 @@ impl FluidBackend for FluidThread {
     ) -> Result<ExchangeReport, CouplerError> {
         match self.call(FluidRequest::Start(Box::new((props.clone(), kin.clone(), occ.clone()))))? {
             FluidReply::Exchanged(r) => Ok(r),
-            FluidReply::Advanced(_) => Err(unexpected("fluid", 0)),
+            _ => Err(unexpected("fluid", 0)),
         }
     }
 
@@ -138,7 +144,7 @@ impl FluidBackend for FluidThread {
         self.step = ctl.step;
         match self.call(FluidRequest::Advance(ctl.clone()))? {
             FluidReply::Advanced(b) => Ok(*b),
-            FluidReply::Exchanged(_) => Err(unexpected("fluid", ctl.step)),
+            _ => Err(unexpected("fluid", ctl.step)),
         }
     }
 
@@ -149,7 +155,14 @@ impl FluidBackend for FluidThread {
     ) -> Result<ExchangeReport, CouplerError> {
         match self.call(FluidRequest::Exchange(Box::new((kin.clone(), occ.clone()))))? {
             FluidReply::Exchanged(r) => Ok(r),
-            FluidReply::Advanced(_) => Err(unexpected("fluid", self.step)),
+            _ => Err(unexpected("fluid", self.step)),
+        }
+    }
+
+    fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
+        match self.call(FluidRequest::Snapshot(step))? {
+            FluidReply::Snapshot(b) => Ok(*b),
+            _ => Err(unexpected("fluid", self.step)),
         }
     }
 }

@@ -112,6 +112,16 @@ pub enum Frame {
         /// The exchange report.
         report: ExchangeReport,
     },
+    /// Coupler → fluid: send the current state for the run's outputs; reply `fluid_snapshot`.
+    Snapshot {
+        /// Steps taken so far.
+        step: u64,
+    },
+    /// Fluid → coupler: velocity, pressure and ρ̄ (padded layout, see the schema).
+    FluidSnapshot {
+        /// The state.
+        snapshot: crate::schema::snapshot::FluidSnapshot,
+    },
     /// Side → coupler, instead of a reply: the request failed; the coupler stops the run.
     Error {
         /// Coupling step of the failed request (0 before the first step).
@@ -140,6 +150,8 @@ impl Frame {
             Frame::DemAdvanced { .. } => "dem_advanced",
             Frame::Exchange { .. } => "exchange",
             Frame::Exchanged { .. } => "exchanged",
+            Frame::Snapshot { .. } => "snapshot",
+            Frame::FluidSnapshot { .. } => "fluid_snapshot",
             Frame::Error { .. } => "error",
             Frame::Shutdown {} => "shutdown",
             Frame::Bye {} => "bye",

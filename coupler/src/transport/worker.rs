@@ -126,6 +126,9 @@ pub fn serve_fluid<F: FluidBackend>(
             Ok(Frame::Exchange { kinematics, occupancy }) => {
                 backend.exchange(&kinematics, &occupancy).map(|report| Frame::Exchanged { report })
             }
+            Ok(Frame::Snapshot { step: s }) => {
+                backend.snapshot(s).map(|snapshot| Frame::FluidSnapshot { snapshot })
+            }
             Ok(Frame::Shutdown {}) => return reply(&mut out, step, &Frame::Bye {}),
             Ok(other) => Err(unexpected_request(Side::Fluid, step, &other)),
             Err(detail) => Err(CouplerError::Protocol { side: "coupler".into(), step, detail }),
