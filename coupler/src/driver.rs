@@ -91,6 +91,7 @@ pub struct Coupling<F: FluidBackend, D: DemBackend> {
     kinematics: ParticleKinematics,
     substeps_total: u64,
     totals: StageTotals,
+    viz: Option<crate::viz::VizPublisher>,
 }
 
 impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
@@ -131,7 +132,14 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
             kinematics: kin,
             substeps_total: 0,
             totals: StageTotals::default(),
+            viz: None,
         })
+    }
+
+    /// Publishes Foxglove viewing messages through the recorder (see [`crate::viz`]).
+    pub fn with_viz(mut self, viz: Option<crate::viz::VizPublisher>) -> Self {
+        self.viz = viz;
+        self
     }
 
     /// Simulated time, s.
@@ -245,7 +253,7 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         Ok(rec)
     }
 
-    fn record(&self, rec: &StepRecord) -> Result<(), CouplerError> {
+    fn record(&mut self, rec: &StepRecord) -> Result<(), CouplerError> {
         let Some(r) = &self.recorder else { return Ok(()) };
         let (s, t) = (rec.control.step, rec.control.t_s);
         let t1 = t + rec.control.dt_s;
@@ -258,6 +266,11 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         send(Channel::Kinematics, t1, &|| rec.kinematics.clone().into())?;
         send(Channel::Occupancy, t1, &|| rec.occupancy.clone().into())?;
         send(Channel::DemDiagnostics, t1, &|| rec.dem.clone().into())?;
+        if let Some(v) = self.viz.as_mut()
+            && v.wants(s + 1)
+        {
+            v.publish(r, s, t1, &rec.kinematics, &rec.occupancy)?;
+        }
         Ok(())
     }
 
@@ -384,7 +397,8 @@ pub fn run(
         handover: opts.handover.name().into(),
     };
     let result = side_backends(scene, &setup, mode, &ctx, &opts.out_dir).and_then(|(f, d)| {
-        drive(Coupling::start(f, d, step_opts, sender), duration, progress, outputs)
+        let viz_every = if s.physics.recording { u64::from(s.recording.foxglove_every) } else { 0 };
+        drive(Coupling::start(f, d, step_opts, sender), duration, progress, outputs, viz_every)
     });
 
     let wall = t0.elapsed().as_secs_f64();
@@ -556,8 +570,22 @@ fn drive<F: FluidBackend, D: DemBackend>(
     duration: f64,
     progress: &mut dyn ProgressSink,
     spec: Option<OutputSpec>,
+    viz_every: u64,
 ) -> Result<DriveResult, Failure> {
     let mut c = c.map_err(|e| (e, 0, 0.0))?;
+    if viz_every > 0
+        && let Some(o) = spec.as_ref()
+    {
+        let grid = c.fluid().grid().spec();
+        let v = crate::viz::VizPublisher::new(
+            viz_every,
+            &grid,
+            &o.class_diameters_m,
+            c.properties().volume_m3.as_slice(),
+        )
+        .map_err(|e| (e, 0, 0.0))?;
+        c = c.with_viz(Some(v));
+    }
     let at = |c: &Coupling<F, D>| {
         let (step, t) = (c.steps(), c.t_s());
         move |e: CouplerError| (e, step, t)

@@ -19,5 +19,6 @@ pub mod schema;
 pub mod substep;
 pub mod transport;
 pub mod verify;
+pub mod viz;
 
 pub use error::CouplerError;

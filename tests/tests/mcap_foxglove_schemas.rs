@@ -34,3 +34,74 @@ fn viz_messages_match_official_foxglove_schemas() {
     let npm = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("foxglove");
     common::run_python_check(&path, &expect, Some(&npm));
 }
+
+/// The viz messages a real coupled run publishes (`recording.foxglove_every = 2`, 10 steps:
+/// the ends of steps 2, 4, …, 10 publish, 5 of each, whatever the every_n policy of the other
+/// channels) validate against the same official schemas.
+#[test]
+fn a_coupled_runs_viz_messages_match_official_foxglove_schemas() {
+    let dir = common::test_dir("foxglove-run");
+    let scene = r#"name = "foxglove-run"
+[physics]
+fluid = true
+turbulence = false
+rotation = true
+contacts = true
+oscillatory = false
+gravity = true
+recording = true
+[domain]
+cell_size_m = 0.001
+cells = [16, 16, 16]
+[domain.boundary]
+x_min = "periodic"
+x_max = "periodic"
+y_min = "no_slip"
+y_max = "free_slip"
+z_min = "periodic"
+z_max = "periodic"
+[[particles.list]]
+id = 1
+diameter_m = 0.004
+density_kg_m3 = 1500.0
+position_m = [0.008, 0.008, 0.008]
+[[particles.list]]
+id = 2
+diameter_m = 0.006
+density_kg_m3 = 1500.0
+position_m = [0.003, 0.0035, 0.012]
+[coupling]
+duration_s = 0.01
+[recording]
+policy = "every_n"
+every_n = 5
+foxglove_every = 2
+"#;
+    let loaded = coupler::scene::from_text(scene, coupler::scene::SceneOrigin::Text, &dir)
+        .expect("scene is valid");
+    let opts = coupler::driver::RunOptions {
+        out_dir: dir.clone(),
+        mode: Some(coupler::transport::Mode::Thread),
+        handover: coupler::exchange::Handover::Overwrite,
+        write_summary: false,
+    };
+    let mut quiet = coupler::progress::Progress::new(coupler::progress::ProgressMode::Silent);
+    let summary = coupler::driver::run(&loaded, &opts, &mut quiet).expect("runs");
+    assert_eq!(summary.steps, 10);
+    let expect = json!({
+        "channels": {
+            "/viz/particles": {"schema": "foxglove.SceneUpdate", "count": 5},
+            "/viz/grid": {"schema": "foxglove.Grid", "count": 5},
+            // every_n = 5: steps 0 and 5, plus the initial state of the start for the DEM side.
+            "/coupling/step": {"schema": "cosim.StepControl", "count": 2},
+            "/fluid/loads": {"schema": "cosim.HydroLoads", "count": 2},
+            "/fluid/diagnostics": {"schema": "cosim.FluidDiagnostics", "count": 2},
+            "/dem/diagnostics": {"schema": "cosim.DemDiagnostics", "count": 2},
+            "/dem/kinematics": {"schema": "cosim.ParticleKinematics", "count": 3},
+            "/dem/occupancy": {"schema": "cosim.Occupancy", "count": 3}
+        },
+        "official": ["foxglove.SceneUpdate", "foxglove.Grid"]
+    });
+    let npm = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("foxglove");
+    common::run_python_check(&dir.join("run.mcap"), &expect, Some(&npm));
+}

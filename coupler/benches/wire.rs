@@ -1,0 +1,87 @@
+//! Benchmark of the process protocol's cost per coupling step: encoding and decoding the
+//! frames of one step of the quick scene (216 grains of `sheet-flow-quick`'s seeded bed on its
+//! 48 × 48 × 32 grid), dominated by the occupancy (four sparse fraction lists). Reports bytes
+//! per frame and ms per encode and decode; the sum over a step's four hops (DEM → coupler →
+//! fluid, twice encoded and twice decoded) is the floor of process mode's overhead against
+//! thread mode.
+//!
+//! Run: `cargo bench -p coupler --bench wire` (timings are for this machine only).
+
+use std::time::Instant;
+
+use coupler::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams, OccupancyScratch};
+use coupler::scene::{self, Boundary, to_dem};
+use coupler::transport::wire::{self, Frame};
+
+fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    t0.elapsed().as_secs_f64() * 1e3 / reps as f64
+}
+
+fn main() -> anyhow::Result<()> {
+    let loaded = scene::load("sheet-flow-quick")?;
+    let s = &loaded.scene;
+    let bed = s.particles.bed.as_ref().ok_or_else(|| anyhow::anyhow!("scene has no bed"))?;
+    let world = to_dem::world(s, true)?;
+    let p = dem::bed::insert_random(&to_dem::bed_spec(bed), &world)?;
+    let b = &s.domain.boundary;
+    let grid = GridSpec {
+        n: s.domain.cells.map(|n| n as usize),
+        spacing_m: s.domain.cell_size_m,
+        origin_m: [0.0; 3],
+        periodic: [
+            b.x_min == Boundary::Periodic,
+            b.y_min == Boundary::Periodic,
+            b.z_min == Boundary::Periodic,
+        ],
+    };
+    let centres: Vec<[f64; 3]> = p.position_m.iter().map(|x| [x.x, x.y, x.z]).collect();
+    let n = centres.len();
+    let mut occ = Occupancy::default();
+    let mut scratch = OccupancyScratch::default();
+    occupancy::compute_with(
+        &grid,
+        &OccupancyParams::default(),
+        n,
+        |i| (centres[i], Body::Sphere { radius_m: p.radius_m[i] }),
+        &mut scratch,
+        &mut occ,
+    );
+    let mut msg = coupler::backend::fluid::empty_occupancy_message();
+    coupler::backend::fluid::to_message(&grid, &occ, 1, &mut msg);
+    let ids: Vec<u32> = (0..n as u32).collect();
+    let kin = coupler::schema::ParticleKinematics {
+        step: 1,
+        ids: ids.clone().into(),
+        positions_m: centres.iter().flatten().copied().collect::<Vec<f64>>().into(),
+        velocities_m_s: vec![0.1; 3 * n].into(),
+        angular_velocities_rad_s: vec![0.2; 3 * n].into(),
+        orientations: vec![0.5; 4 * n].into(),
+    };
+    let frame = Frame::Exchange { kinematics: kin, occupancy: msg };
+    let mut buf = Vec::with_capacity(8 << 20);
+    let enc = time_ms(20, || {
+        buf.clear();
+        wire::write_frame(&mut buf, &frame).expect("encode to memory");
+    });
+    let bytes = buf.len();
+    let mut back = None;
+    let dec = time_ms(20, || back = Some(wire::decode(&buf).expect("decodes")));
+    assert!(back.as_ref() == Some(&frame), "round trip is exact");
+    let entries: usize = occ.at.iter().map(|s| s.len()).sum();
+    println!(
+        "wire: exchange frame of {n} grains, {entries} occupancy entries: {:.2} MB; encode {enc:.2} ms, decode {dec:.2} ms ({:.0} MB/s, {:.0} MB/s)",
+        bytes as f64 / 1e6,
+        bytes as f64 / 1e3 / enc,
+        bytes as f64 / 1e3 / dec
+    );
+    println!(
+        "wire: per coupling step in process mode (occupancy hops DEM → coupler → fluid): ≈ {:.1} ms of encode + decode",
+        2.0 * (enc + dec)
+    );
+    Ok(())
+}
