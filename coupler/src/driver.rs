@@ -266,8 +266,10 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         send(Channel::Kinematics, t1, &|| rec.kinematics.clone().into())?;
         send(Channel::Occupancy, t1, &|| rec.occupancy.clone().into())?;
         send(Channel::DemDiagnostics, t1, &|| rec.dem.clone().into())?;
+        // Viewing messages every `foxglove_every` steps, where the recording policy admits them.
         if let Some(v) = self.viz.as_mut()
             && v.wants(s + 1)
+            && r.wants(Channel::VizParticles, s)
         {
             v.publish(r, s, t1, &rec.kinematics, &rec.occupancy)?;
         }

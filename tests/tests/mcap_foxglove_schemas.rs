@@ -36,8 +36,8 @@ fn viz_messages_match_official_foxglove_schemas() {
 }
 
 /// The viz messages a real coupled run publishes (`recording.foxglove_every = 2`, 10 steps:
-/// the ends of steps 2, 4, …, 10 publish, 5 of each, whatever the every_n policy of the other
-/// channels) validate against the same official schemas.
+/// the ends of steps 2, 4, …, 10 publish, 5 of each) validate against the same official
+/// schemas.
 #[test]
 fn a_coupled_runs_viz_messages_match_official_foxglove_schemas() {
     let dir = common::test_dir("foxglove-run");
@@ -73,8 +73,7 @@ position_m = [0.003, 0.0035, 0.012]
 [coupling]
 duration_s = 0.01
 [recording]
-policy = "every_n"
-every_n = 5
+policy = "all"
 foxglove_every = 2
 "#;
     let loaded = coupler::scene::from_text(scene, coupler::scene::SceneOrigin::Text, &dir)
@@ -92,13 +91,13 @@ foxglove_every = 2
         "channels": {
             "/viz/particles": {"schema": "foxglove.SceneUpdate", "count": 5},
             "/viz/grid": {"schema": "foxglove.Grid", "count": 5},
-            // every_n = 5: steps 0 and 5, plus the initial state of the start for the DEM side.
-            "/coupling/step": {"schema": "cosim.StepControl", "count": 2},
-            "/fluid/loads": {"schema": "cosim.HydroLoads", "count": 2},
-            "/fluid/diagnostics": {"schema": "cosim.FluidDiagnostics", "count": 2},
-            "/dem/diagnostics": {"schema": "cosim.DemDiagnostics", "count": 2},
-            "/dem/kinematics": {"schema": "cosim.ParticleKinematics", "count": 3},
-            "/dem/occupancy": {"schema": "cosim.Occupancy", "count": 3}
+            // Every step, plus the initial state of the DEM side.
+            "/coupling/step": {"schema": "cosim.StepControl", "count": 10},
+            "/fluid/loads": {"schema": "cosim.HydroLoads", "count": 10},
+            "/fluid/diagnostics": {"schema": "cosim.FluidDiagnostics", "count": 10},
+            "/dem/diagnostics": {"schema": "cosim.DemDiagnostics", "count": 10},
+            "/dem/kinematics": {"schema": "cosim.ParticleKinematics", "count": 11},
+            "/dem/occupancy": {"schema": "cosim.Occupancy", "count": 11}
         },
         "official": ["foxglove.SceneUpdate", "foxglove.Grid"]
     });

@@ -37,10 +37,6 @@ impl RecordPolicy {
     /// kept in its ring).
     pub fn admits(&self, channel: Channel, step: u64) -> bool {
         let always = matches!(channel.kind(), ChannelKind::Control | ChannelKind::Fault);
-        if channel.kind() == ChannelKind::Viz {
-            // Viewing messages have their own rate (`recording.foxglove_every`).
-            return *self != RecordPolicy::Off;
-        }
         match *self {
             RecordPolicy::Off => false,
             RecordPolicy::All | RecordPolicy::Flight(_) => true,
