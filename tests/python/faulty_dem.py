@@ -8,6 +8,7 @@ Usage: faulty_dem.py MODE STEP, with MODE one of
   error    answer step STEP with an `error` frame
   version  announce schema version 9.0.0 in the handshake
   nan      send a NaN as the y velocity of the second particle at step STEP
+  inf      send +Inf as the z angular velocity of the first particle at step STEP
 It is otherwise the prescribed-motion example backend (examples/python/prescribed_dem.py).
 """
 
@@ -42,6 +43,10 @@ class Faulty(prescribed_dem.PrescribedDem):
             flat = [x for row in self.vel for x in row]
             flat[4] = float("nan")
             reply["kinematics"]["velocities_m_s"] = prescribed_dem.f64s(flat)
+        if MODE == "inf" and control["step"] == STEP:
+            flat = [x for row in self.omega for x in row]
+            flat[2] = float("inf")
+            reply["kinematics"]["angular_velocities_rad_s"] = prescribed_dem.f64s(flat)
         return reply
 
 

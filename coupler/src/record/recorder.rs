@@ -314,15 +314,18 @@ fn handle(
         None => writer.write(rec.step, rec.t_s, &rec.message),
         Some(ring) => {
             let channel = rec.message.channel();
+            if channel == Channel::Fault {
+                // The fault is written after the held steps, not pushed into the ring: pushing
+                // it would evict the oldest complete step, leaving K − 1 steps before a fault.
+                drain(writer, ring)?;
+                writer.write(rec.step, rec.t_s, &rec.message)?;
+                return writer.flush();
+            }
             let t0 = Instant::now();
             ring.push(channel, rec.step, seconds_to_ns(rec.t_s), |buf| {
                 rec.message.encode_json(buf)
             })?;
             report.encode_s += t0.elapsed().as_secs_f64();
-            if channel == Channel::Fault {
-                drain(writer, ring)?;
-                writer.flush()?;
-            }
             Ok(())
         }
     }

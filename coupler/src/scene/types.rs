@@ -242,7 +242,8 @@ pub struct Oscillatory {
     /// Default: none (then `velocity_amplitude_m_s` is needed).
     #[serde(default)]
     pub shields_number: Option<f64>,
-    /// Phase φ of the forcing at t = 0, rad. Default: 0.
+    /// Phase φ of the forcing at t = 0, rad; only 0 is supported yet (the fluid starts at rest
+    /// under ρUΩcos(Ωt)), other values are refused. Default: 0.
     #[serde(default)]
     pub phase_rad: f64,
 }
