@@ -199,11 +199,11 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     pub fn next_dt(&self, t_end_s: f64) -> Result<f64, CouplerError> {
         let dt = self.stable_dt_s.min(self.opts.dt_max_s);
         if dt.is_nan() || dt < self.opts.dt_min_s {
-            return Err(CouplerError::InvalidInput {
-                what: "fluid time step".into(),
+            return Err(CouplerError::Unstable {
+                step: self.step,
                 detail: format!(
-                    "the stable Δt fell to {dt:e} s at t = {} s (step {}), below dt_min_s = {:e} s: the flow is blowing up or dt_min_s is too large",
-                    self.t_s, self.step, self.opts.dt_min_s
+                    "the stable Δt fell to {dt:e} s at t = {} s, below dt_min_s = {:e} s: the flow is blowing up or dt_min_s is too large",
+                    self.t_s, self.opts.dt_min_s
                 ),
             });
         }

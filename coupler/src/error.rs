@@ -69,6 +69,15 @@ pub enum CouplerError {
         /// What is wrong and what to look at.
         reason: String,
     },
+    /// The coupled run became unstable at run time (the stable Δt collapsed): a runtime
+    /// fault (exit 3), not bad input; the log keeps the steps before it.
+    #[error("coupled run unstable at step {step}: {detail}")]
+    Unstable {
+        /// The coupling step about to be taken.
+        step: u64,
+        /// What collapsed, and what to change.
+        detail: String,
+    },
     /// A schema message could not be encoded as JSON.
     #[error("cannot encode {message}: {detail}")]
     Encode {

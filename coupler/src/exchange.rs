@@ -51,7 +51,7 @@
 //! solver, so the momentum Σρ̄_face u Δ³ computed here is the fluid's own. Wall faces (the fixed
 //! normal velocity on a wall axis) are never blended and carry no load.
 
-use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
+use crate::occupancy::{GridSpec, LOCATIONS, Location, Occupancy, SparseFractions};
 
 /// How a field array is laid out: maps a logical location index to a slot of the array.
 pub trait FieldLayout {
@@ -288,6 +288,37 @@ pub struct Exchange {
     owner: Vec<u32>,
     owned: Vec<usize>,
     per_particle: Vec<[f64; 3]>,
+    /// Per entry of the current occupancy at each location: its (i, j, k) and its field index
+    /// ([`WALL`] for a wall face), computed once per step instead of in every pass.
+    entry_idx: [Vec<[usize; 3]>; 4],
+    entry_id: [Vec<usize>; 4],
+    /// The same for the previous step's entries (`prev_centre`, `prev_faces`).
+    prev_idx: [Vec<[usize; 3]>; 4],
+    prev_id: [Vec<usize>; 4],
+}
+
+/// Field index of an entry on a wall face (never blended: the wall sets the velocity).
+const WALL: usize = usize::MAX;
+
+/// Fills `idx` and `id` with the (i, j, k) and field index of each cell of `cells` at `loc`.
+fn entry_indices<L: FieldLayout>(
+    g: &GridSpec,
+    layout: &L,
+    loc: Location,
+    cells: &[u32],
+    idx: &mut Vec<[usize; 3]>,
+    id: &mut Vec<usize>,
+) {
+    idx.clear();
+    id.clear();
+    for &c in cells {
+        let i = g.unlinear(loc, c as usize);
+        idx.push(i);
+        id.push(match loc {
+            Location::Face(ax) if is_wall_face(g, ax, i) => WALL,
+            _ => layout.index(loc, i),
+        });
+    }
 }
 
 impl Exchange {
@@ -313,6 +344,10 @@ impl Exchange {
             owner: vec![0; layout_len],
             owned: Vec::new(),
             per_particle: Vec::new(),
+            entry_idx: Default::default(),
+            entry_id: Default::default(),
+            prev_idx: Default::default(),
+            prev_id: Default::default(),
         }
     }
 
@@ -341,20 +376,25 @@ impl Exchange {
     ) {
         let g = &self.grid;
         let rf = self.fluid_density_kg_m3;
-        for &c in &self.prev_centre.cell {
-            rho[layout.index(Location::Centre, g.unlinear(Location::Centre, c as usize))] = rf;
+        for &id in &self.prev_id[0] {
+            rho[id] = rf;
         }
         let s = occ.get(Location::Centre);
+        entry_indices(
+            g,
+            layout,
+            Location::Centre,
+            &s.cell,
+            &mut self.entry_idx[0],
+            &mut self.entry_id[0],
+        );
         for e in 0..s.len() {
-            let id =
-                layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+            let id = self.entry_id[0][e];
             let p = s.particle[e] as usize;
             self.phi[id] += s.fraction[e];
             self.acc[id] += (particles.density_kg_m3[p] - rf) * s.fraction[e];
         }
-        for e in 0..s.len() {
-            let id =
-                layout.index(Location::Centre, g.unlinear(Location::Centre, s.cell[e] as usize));
+        for &id in &self.entry_id[0] {
             if self.phi[id] != 0.0 {
                 let scale = if self.phi[id] > 1.0 { 1.0 / self.phi[id] } else { 1.0 };
                 rho[id] = rf + self.acc[id] * scale;
@@ -363,6 +403,8 @@ impl Exchange {
             }
         }
         self.prev_centre.clone_from(s);
+        self.prev_idx[0].clone_from(&self.entry_idx[0]);
+        self.prev_id[0].clone_from(&self.entry_id[0]);
     }
 
     /// Start-up: ρ̄⁰ by eq. 4 and ũ⁰ blended by eq. 7 (by overwrite, whatever the mode), with
@@ -408,6 +450,12 @@ impl Exchange {
             }
             self.prev_touched[ax].clear();
         }
+        // Indices of every entry, once (the passes below read them).
+        for loc in LOCATIONS {
+            let i = loc.index();
+            let (idx, id) = (&mut self.entry_idx[i], &mut self.entry_id[i]);
+            entry_indices(g, layout, loc, &occ.get(loc).cell, idx, id);
+        }
         // 1. The faces whose ρ̄ or ũ may change: faces of the old and new centre cells, and the
         //    new face entries; record ρ̄ⁿ_face ũⁿ⁺¹ there.
         for ax in 0..3 {
@@ -431,9 +479,8 @@ impl Exchange {
                     });
                 }
             };
-            for cells in [&self.prev_centre.cell, &occ.get(Location::Centre).cell] {
-                for &c in cells.iter() {
-                    let idx = g.unlinear(Location::Centre, c as usize);
+            for cells in [&self.prev_idx[0], &self.entry_idx[0]] {
+                for &idx in cells.iter() {
                     add(idx, &mut self.mark, &mut list);
                     let mut up = idx;
                     up[ax] += 1;
@@ -443,9 +490,8 @@ impl Exchange {
                     add(up, &mut self.mark, &mut list);
                 }
             }
-            let s = occ.get(Location::Face(ax));
-            for &c in &s.cell {
-                add(g.unlinear(Location::Face(ax), c as usize), &mut self.mark, &mut list);
+            for &idx in &self.entry_idx[1 + ax] {
+                add(idx, &mut self.mark, &mut list);
             }
             for t in &list {
                 self.mark[t.id] = 0;
@@ -453,12 +499,11 @@ impl Exchange {
             self.touched[ax] = list;
         }
         // Owner of each occupied centre cell (now, else before), for attributing handovers.
-        for (cells, parts) in [
-            (&occ.get(Location::Centre).cell, &occ.get(Location::Centre).particle),
-            (&self.prev_centre.cell, &self.prev_centre.particle),
+        for (ids, parts) in [
+            (&self.entry_id[0], &occ.get(Location::Centre).particle),
+            (&self.prev_id[0], &self.prev_centre.particle),
         ] {
-            for (c, p) in cells.iter().zip(parts.iter()) {
-                let id = layout.index(Location::Centre, g.unlinear(Location::Centre, *c as usize));
+            for (&id, p) in ids.iter().zip(parts.iter()) {
                 if self.owner[id] == 0 {
                     self.owner[id] = p + 1;
                     self.owned.push(id);
@@ -478,12 +523,12 @@ impl Exchange {
             for (slot, t) in self.touched[ax].iter().enumerate() {
                 self.mark[t.id] = slot as u32 + 1;
             }
+            let (ent_idx, ent_id) = (&self.entry_idx[1 + ax], &self.entry_id[1 + ax]);
             for e in 0..s.len() {
-                let idx = g.unlinear(loc, s.cell[e] as usize);
-                if is_wall_face(g, ax, idx) {
+                let (idx, id) = (ent_idx[e], ent_id[e]);
+                if id == WALL {
                     continue;
                 }
-                let id = layout.index(loc, idx);
                 let p = s.particle[e] as usize;
                 let r = g.min_image(sub(g.position(loc, idx), particles.x(p)));
                 let (v, w) = (particles.v(p), particles.w(p));
@@ -491,12 +536,10 @@ impl Exchange {
                 self.phi[id] += s.fraction[e];
                 self.acc[id] += s.fraction[e] * u_rigid;
             }
-            for e in 0..s.len() {
-                let idx = g.unlinear(loc, s.cell[e] as usize);
-                if is_wall_face(g, ax, idx) {
+            for &id in ent_id {
+                if id == WALL {
                     continue;
                 }
-                let id = layout.index(loc, idx);
                 let phi = self.phi[id];
                 let slot = self.mark[id] as usize - 1;
                 if !self.touched[ax][slot].done {
@@ -533,14 +576,13 @@ impl Exchange {
             }
             // Attribute each face's handover: to the particles covering it now (by fraction),
             // else to those that covered it before, else to the owner of a neighbouring cell.
-            for src in [&occ.at[loc.index()], &self.prev_faces[ax]] {
+            for (src, ids) in [
+                (&occ.at[loc.index()], &self.entry_id[1 + ax]),
+                (&self.prev_faces[ax], &self.prev_id[1 + ax]),
+            ] {
                 for e in 0..src.len() {
-                    let idx = g.unlinear(loc, src.cell[e] as usize);
-                    if is_wall_face(g, ax, idx) {
-                        continue;
-                    }
-                    let id = layout.index(loc, idx);
-                    if self.mark[id] == 0 {
+                    let id = ids[e];
+                    if id == WALL || self.mark[id] == 0 {
                         continue;
                     }
                     let slot = self.mark[id] as usize - 1;
@@ -549,12 +591,8 @@ impl Exchange {
                     }
                 }
                 for e in 0..src.len() {
-                    let idx = g.unlinear(loc, src.cell[e] as usize);
-                    if is_wall_face(g, ax, idx) {
-                        continue;
-                    }
-                    let id = layout.index(loc, idx);
-                    if self.mark[id] == 0 {
+                    let id = ids[e];
+                    if id == WALL || self.mark[id] == 0 {
                         continue;
                     }
                     let slot = self.mark[id] as usize - 1;
@@ -564,13 +602,8 @@ impl Exchange {
                             self.touched[ax][slot].f_dt * vol * src.fraction[e] / self.phi[id];
                     }
                 }
-                for e in 0..src.len() {
-                    let idx = g.unlinear(loc, src.cell[e] as usize);
-                    if is_wall_face(g, ax, idx) {
-                        continue;
-                    }
-                    let id = layout.index(loc, idx);
-                    if self.mark[id] == 0 {
+                for &id in ids.iter() {
+                    if id == WALL || self.mark[id] == 0 {
                         continue;
                     }
                     let slot = self.mark[id] as usize - 1;
@@ -601,6 +634,8 @@ impl Exchange {
             rep.source_defect[ax] = defect * vol;
             rep.faces_touched += self.touched[ax].len();
             self.prev_faces[ax].clone_from(s);
+            self.prev_idx[1 + ax].clone_from(&self.entry_idx[1 + ax]);
+            self.prev_id[1 + ax].clone_from(&self.entry_id[1 + ax]);
         }
         for &id in &self.owned {
             self.owner[id] = 0;
