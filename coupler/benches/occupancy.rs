@@ -10,6 +10,8 @@
 //! The bed is the scene's random insertion before settling: a particle's occupancy cost
 //! depends only on its radius and sub-cell position, not on its neighbours.
 
+mod common;
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -42,8 +44,7 @@ unsafe impl GlobalAlloc for CountingAlloc {
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
 
-use coupler::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams, OccupancyScratch};
-use coupler::scene::{self, Boundary, to_dem};
+use coupler::occupancy::{self, Body, Occupancy, OccupancyParams, OccupancyScratch};
 
 /// CPU time of this process so far (all threads, user + system), s, from /proc/self/stat in
 /// clock ticks of 10 ms (Linux); `None` elsewhere. Unlike wall time it does not grow when
@@ -57,24 +58,8 @@ fn process_cpu_s() -> Option<f64> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let loaded = scene::load("sheet-flow-quick")?;
-    let s = &loaded.scene;
-    let bed = s.particles.bed.as_ref().ok_or_else(|| anyhow::anyhow!("scene has no bed"))?;
-    let world = to_dem::world(s, true)?;
-    let p = dem::bed::insert_random(&to_dem::bed_spec(bed), &world)?;
-    let b = &s.domain.boundary;
-    let grid = GridSpec {
-        n: s.domain.cells.map(|n| n as usize),
-        spacing_m: s.domain.cell_size_m,
-        origin_m: [0.0; 3],
-        periodic: [
-            b.x_min == Boundary::Periodic,
-            b.y_min == Boundary::Periodic,
-            b.z_min == Boundary::Periodic,
-        ],
-    };
-    let centres: Vec<[f64; 3]> = p.position_m.iter().map(|x| [x.x, x.y, x.z]).collect();
-    let bodies: Vec<Body> = p.radius_m.iter().map(|&r| Body::Sphere { radius_m: r }).collect();
+    let (grid, centres, radii) = common::quick_bed()?;
+    let bodies: Vec<Body> = radii.iter().map(|&r| Body::Sphere { radius_m: r }).collect();
     occupancy::validate_bodies(&grid, &centres, &bodies)?;
     let params = OccupancyParams::default();
     let n = centres.len();

@@ -7,10 +7,11 @@
 //!
 //! Run: `cargo bench -p coupler --bench wire` (timings are for this machine only).
 
+mod common;
+
 use std::time::Instant;
 
-use coupler::occupancy::{self, Body, GridSpec, Occupancy, OccupancyParams, OccupancyScratch};
-use coupler::scene::{self, Boundary, to_dem};
+use coupler::occupancy::{self, Body, Occupancy, OccupancyParams, OccupancyScratch};
 use coupler::transport::wire::{self, Frame};
 
 fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
@@ -23,23 +24,7 @@ fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
-    let loaded = scene::load("sheet-flow-quick")?;
-    let s = &loaded.scene;
-    let bed = s.particles.bed.as_ref().ok_or_else(|| anyhow::anyhow!("scene has no bed"))?;
-    let world = to_dem::world(s, true)?;
-    let p = dem::bed::insert_random(&to_dem::bed_spec(bed), &world)?;
-    let b = &s.domain.boundary;
-    let grid = GridSpec {
-        n: s.domain.cells.map(|n| n as usize),
-        spacing_m: s.domain.cell_size_m,
-        origin_m: [0.0; 3],
-        periodic: [
-            b.x_min == Boundary::Periodic,
-            b.y_min == Boundary::Periodic,
-            b.z_min == Boundary::Periodic,
-        ],
-    };
-    let centres: Vec<[f64; 3]> = p.position_m.iter().map(|x| [x.x, x.y, x.z]).collect();
+    let (grid, centres, radii) = common::quick_bed()?;
     let n = centres.len();
     let mut occ = Occupancy::default();
     let mut scratch = OccupancyScratch::default();
@@ -47,7 +32,7 @@ fn main() -> anyhow::Result<()> {
         &grid,
         &OccupancyParams::default(),
         n,
-        |i| (centres[i], Body::Sphere { radius_m: p.radius_m[i] }),
+        |i| (centres[i], Body::Sphere { radius_m: radii[i] }),
         &mut scratch,
         &mut occ,
     );
