@@ -2,7 +2,7 @@
 //!
 //! A fluid backend and a DEM backend talk only in schema messages (DESIGN §3): the adapter of
 //! each side converts between its crate's types and the messages, so a backend can be swapped,
-//! run on its own thread, or (later) in its own process. One coupling step n → n+1 is
+//! run on its own thread, or in its own process (`crate::transport`). One coupling step n → n+1 is
 //!
 //! 1. [`FluidBackend::advance`]: the fluid advances with ρ̄ⁿ (and Fⁿ in source mode), evaluates
 //!    Dũ/Dt and integrates eqs. 5–6 without contacts → [`HydroLoads`];
