@@ -374,20 +374,20 @@ impl Exchange {
         particles: &ParticleView,
         rho: &mut [f64],
     ) {
-        let g = &self.grid;
+        let s = occ.get(Location::Centre);
+        let (idx, id) = (&mut self.entry_idx[0], &mut self.entry_id[0]);
+        entry_indices(&self.grid, layout, Location::Centre, &s.cell, idx, id);
+        self.apply_density(occ, particles, rho);
+    }
+
+    /// [`Exchange::set_density`] with the centre entries' indices already in `entry_idx[0]`,
+    /// `entry_id[0]`.
+    fn apply_density(&mut self, occ: &Occupancy, particles: &ParticleView, rho: &mut [f64]) {
         let rf = self.fluid_density_kg_m3;
         for &id in &self.prev_id[0] {
             rho[id] = rf;
         }
         let s = occ.get(Location::Centre);
-        entry_indices(
-            g,
-            layout,
-            Location::Centre,
-            &s.cell,
-            &mut self.entry_idx[0],
-            &mut self.entry_id[0],
-        );
         for e in 0..s.len() {
             let id = self.entry_id[0][e];
             let p = s.particle[e] as usize;
@@ -513,8 +513,8 @@ impl Exchange {
         let np = particles.density_kg_m3.len();
         self.per_particle.clear();
         self.per_particle.resize(np, [0.0; 3]);
-        // 2. ρ̄ⁿ⁺¹ by eq. 4.
-        self.set_density(layout, occ, particles, rho);
+        // 2. ρ̄ⁿ⁺¹ by eq. 4 (the centre indices were computed above).
+        self.apply_density(occ, particles, rho);
         // 3. Blend by eq. 7 at each face family, then F^{n+1} by eq. 8.
         for ax in 0..3 {
             let loc = Location::Face(ax);

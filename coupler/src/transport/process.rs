@@ -181,6 +181,12 @@ impl ChildSide {
         })
     }
 
+    /// Kills the child and reaps it (errors ignored: it may have exited already).
+    fn stop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
     fn error(&mut self, kind: FaultKind, detail: String) -> CouplerError {
         self.failed = true;
         CouplerError::Peer {
@@ -214,8 +220,7 @@ impl ChildSide {
                     std::thread::sleep(Duration::from_millis(10));
                 }
                 Ok(None) => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
+                    self.stop();
                     return "closed its stdout but did not exit; it was killed".into();
                 }
                 Err(e) => return format!("its status cannot be read: {e}"),
@@ -246,8 +251,7 @@ impl ChildSide {
         let ev = match self.lines.recv_timeout(wait) {
             Ok(ev) => ev,
             Err(RecvTimeoutError::Timeout) => {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
+                self.stop();
                 let tail = self.stderr_lines();
                 return Err(self.error(
                     FaultKind::Timeout,
@@ -268,8 +272,7 @@ impl ChildSide {
                 }
                 Ok(f) => Ok(f),
                 Err(e) => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
+                    self.stop();
                     Err(self.error(
                         FaultKind::Protocol,
                         format!("its reply to `{request}` is {e}; the child was stopped"),
@@ -285,8 +288,7 @@ impl ChildSide {
                 ))
             }
             ReadEvent::Failed(e) => {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
+                self.stop();
                 Err(self.error(
                     FaultKind::Protocol,
                     format!("reading its reply to `{request}` failed: {e}; the child was stopped"),
@@ -378,8 +380,7 @@ impl Drop for ChildSide {
             }
         }
         self.stdin = None;
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.stop();
     }
 }
 
