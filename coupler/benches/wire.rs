@@ -1,9 +1,9 @@
 //! Benchmark of the process protocol's cost per coupling step: encoding and decoding the
 //! frames of one step of the quick scene (216 grains of `sheet-flow-quick`'s seeded bed on its
 //! 48 × 48 × 32 grid), dominated by the occupancy (four sparse fraction lists). Reports bytes
-//! per frame and ms per encode and decode; the sum over a step's four hops (DEM → coupler →
-//! fluid, twice encoded and twice decoded) is the floor of process mode's overhead against
-//! thread mode.
+//! per frame and ms per encode and decode for both bulk encodings (base64 and binary); the sum
+//! over a step's four hops (DEM → coupler → fluid, twice encoded and twice decoded) is the
+//! floor of process mode's overhead against thread mode.
 //!
 //! Run: `cargo bench -p coupler --bench wire` (timings are for this machine only).
 
@@ -48,25 +48,32 @@ fn main() -> anyhow::Result<()> {
         orientations: vec![0.5; 4 * n].into(),
     };
     let frame = Frame::Exchange { kinematics: kin, occupancy: msg };
-    let mut buf = Vec::with_capacity(8 << 20);
-    let enc = time_ms(20, || {
-        buf.clear();
-        wire::write_frame(&mut buf, &frame).expect("encode to memory");
-    });
-    let bytes = buf.len();
-    let mut back = None;
-    let dec = time_ms(20, || back = Some(wire::decode(&buf).expect("decodes")));
-    assert!(back.as_ref() == Some(&frame), "round trip is exact");
     let entries: usize = occ.at.iter().map(|s| s.len()).sum();
-    println!(
-        "wire: exchange frame of {n} grains, {entries} occupancy entries: {:.2} MB; encode {enc:.2} ms, decode {dec:.2} ms ({:.0} MB/s, {:.0} MB/s)",
-        bytes as f64 / 1e6,
-        bytes as f64 / 1e3 / enc,
-        bytes as f64 / 1e3 / dec
-    );
-    println!(
-        "wire: per coupling step in process mode (occupancy hops DEM → coupler → fluid): ≈ {:.1} ms of encode + decode",
-        2.0 * (enc + dec)
-    );
+    println!("wire: exchange frame of {n} grains, {entries} occupancy entries");
+    let mut writer = wire::FrameWriter::default();
+    for bulk in [wire::Bulk::Base64, wire::Bulk::Binary] {
+        let mut buf = Vec::with_capacity(8 << 20);
+        let enc = time_ms(20, || {
+            buf.clear();
+            writer.write(&mut buf, &frame, bulk).expect("encode to memory");
+        });
+        let bytes = buf.len();
+        let mut raw = wire::RawFrame::default();
+        let mut back = None;
+        let dec = time_ms(20, || {
+            let mut r = &buf[..];
+            wire::read_frame(&mut r, &mut raw).expect("reads");
+            back = Some(wire::decode_frame(&mut raw).expect("decodes"));
+        });
+        assert!(back.as_ref() == Some(&frame), "round trip is exact");
+        println!(
+            "wire: {:<6} {:.2} MB; encode {enc:.2} ms, decode {dec:.2} ms ({:.0} MB/s, {:.0} MB/s); per coupling step in process mode (DEM → coupler → fluid) ≈ {:.1} ms",
+            bulk.name(),
+            bytes as f64 / 1e6,
+            bytes as f64 / 1e3 / enc,
+            bytes as f64 / 1e3 / dec,
+            2.0 * (enc + dec)
+        );
+    }
     Ok(())
 }

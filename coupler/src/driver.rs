@@ -321,6 +321,10 @@ pub struct RunSummary {
     pub threads: usize,
     /// The log, if recorded.
     pub log: Option<String>,
+    /// What the recorder did (messages, bytes, encode and write time, time the run was
+    /// blocked on it), if recording.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder: Option<crate::record::RecorderReport>,
     /// Figures written (centroid series CSV/PNG, side-view snapshots).
     pub figures: Vec<String>,
 }
@@ -410,10 +414,11 @@ pub fn run(
         let _ = r.record(*step, *t_s, fault_of(e, *step));
     }
     let result = result.map_err(|(e, _, _)| e);
-    let log = match recorder {
-        Some(r) => Some(r.finish()?.path),
+    let recorder = match recorder {
+        Some(r) => Some(r.finish()?),
         None => None,
     };
+    let log = recorder.as_ref().map(|r| r.path.clone());
     let (steps, substeps, t_end, n_particles, last, stages, figures) = result?;
     progress.end(t_end, steps);
     let summary = RunSummary {
@@ -430,6 +435,7 @@ pub fn run(
         stages,
         threads: rayon::current_num_threads(),
         log,
+        recorder,
         figures: figures.iter().map(|f| f.display().to_string()).collect(),
     };
     if opts.write_summary {
@@ -537,6 +543,7 @@ fn side_backends(
         spec.stderr_log = Some(out_dir.join(format!("{side}.stderr.log")));
         spec.handshake_timeout_s = t.handshake_timeout_s;
         spec.step_timeout_s = t.step_timeout_s;
+        spec.bulk = t.bulk;
         Ok(Some(spec))
     };
     let at_start = |e: CouplerError| (e, 0, 0.0);

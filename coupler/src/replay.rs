@@ -251,6 +251,7 @@ impl ReplayInputs {
         // The child starts in the user's folder: a relative `--backend` path is theirs.
         spec.handshake_timeout_s = self.scene.scene.transport.handshake_timeout_s;
         spec.step_timeout_s = self.scene.scene.transport.step_timeout_s;
+        spec.bulk = self.scene.scene.transport.bulk;
         Ok(spec)
     }
 

@@ -1,7 +1,8 @@
 //! Process mode through the real `cosim` binary and real child processes. Expected:
 //! - the same scene run in thread, process (`cosim worker fluid` and `cosim worker dem` as
-//!   children) and in-process mode gives bit-identical logs (`cosim diff` exit 0): every
-//!   message crosses the wire as JSON with base64 arrays, which keeps every bit;
+//!   children) and in-process mode gives bit-identical logs (`cosim diff` exit 0), with the
+//!   bulk arrays crossing the wire as binary blobs (the default) or as base64 (`transport.bulk
+//!   = "base64"`): both keep every bit;
 //! - the Python example backend (examples/python/prescribed_dem.py, standard library only)
 //!   drives a coupled run through the protocol: its spheres move exactly as prescribed, the
 //!   fluid sees them (sampled occupancy within 3 % of the sphere volume, drag opposing the
@@ -126,11 +127,22 @@ fn thread_process_and_in_process_runs_are_bit_identical() {
         })
         .max();
     assert!(contacts.unwrap_or(0) > 0, "the scene must make contacts to test them");
-    for other in [&logs[0], &logs[2]] {
+    // Process mode again with every bulk array as base64 (`transport.bulk`), not binary blobs.
+    let b64_scene = dir.join("scene-base64.toml");
+    std::fs::write(&b64_scene, format!("{CONTACT_SCENE}\n[transport]\nbulk = \"base64\"\n"))
+        .expect("scene");
+    let out = dir.join("process-base64");
+    let (code, _, err) =
+        cosim(&["run", s(&b64_scene), "--out", s(&out), "--quiet", "--mode", "process"]);
+    assert_eq!(code, Some(0), "process, base64: {err}");
+    logs.push(out.join("run.mcap"));
+    for other in [&logs[0], &logs[2], &logs[3]] {
         let (code, out, err) = cosim(&["diff", s(&logs[1]), s(other)]);
         assert_eq!(code, Some(0), "process vs {}: {out}{err}", other.display());
         assert!(out.contains("IDENTICAL (bit-exact)"), "{out}");
-        assert!(out.contains("metadata mode: A process, B "), "the modes must be noted: {out}");
+        if other != &logs[3] {
+            assert!(out.contains("metadata mode: A process, B "), "modes must be noted: {out}");
+        }
     }
     // Replay through the protocol: each side of the thread-mode log, fed to a `cosim worker`.
     for side in ["dem", "fluid"] {

@@ -4,7 +4,8 @@
 Usage: faulty_proxy.py MODE STEP PROGRAM [ARGS...], e.g.
     faulty_proxy.py nan 3 /path/to/cosim worker fluid
 It starts PROGRAM ARGS as the real backend, passes every frame through unchanged in both
-directions (coupler/PROTOCOL.md: one JSON line per request and per reply), except the reply
+directions (coupler/PROTOCOL.md: one JSON line per request and per reply; the `hello` it
+forwards offers base64 only, so no binary blob is ever sent), except the reply
 to the `advance_fluid` request of step STEP, whose `loads.force_n` gets, by MODE:
   nan   a NaN as the y force on the second particle
   inf   +Inf as the x force on the first particle
@@ -36,6 +37,10 @@ def corrupt(frame):
 
 for line in sys.stdin.buffer:
     request = json.loads(line)
+    if request.get("type") == "hello":
+        # Line-by-line forwarding: keep the child on base64 bulk arrays (no binary blobs).
+        request.pop("bulk", None)
+        line = (json.dumps(request, separators=(",", ":")) + "\n").encode("utf-8")
     child.stdin.write(line)
     child.stdin.flush()
     reply = child.stdout.readline()

@@ -33,6 +33,13 @@ pub struct TransportCase {
     pub target_ratio: f64,
     /// Coupling steps per repeat.
     pub steps: u64,
+    /// Recording cases: the log's size, MB (last repeat).
+    pub log_mb: Option<f64>,
+    /// Recording cases: the recorder thread's JSON encoding + compression and I/O time, s
+    /// (last repeat; it runs beside the solvers, at low priority).
+    pub recorder_busy_s: Option<f64>,
+    /// Recording cases: time the coupling waited on a full recorder queue, s (last repeat).
+    pub recorder_blocked_s: Option<f64>,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -72,6 +79,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
     ];
     let mut walls = vec![Vec::new(); cases.len()];
     let mut step_counts = vec![0; cases.len()];
+    let mut recorders = vec![None; cases.len()];
     // Interleave the repeats so a drift in the machine's load hits every case alike.
     for r in 0..repeats.max(1) {
         for (c, (name, mode, record, _)) in cases.iter().enumerate() {
@@ -98,6 +106,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             );
             walls[c].push(wall);
             step_counts[c] = summary.steps;
+            recorders[c] = summary.recorder.clone();
             let _ = std::fs::remove_dir_all(&out);
         }
     }
@@ -114,6 +123,9 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             wall_s: walls[c].clone(),
             target_ratio: *target,
             steps: step_counts[c],
+            log_mb: recorders[c].as_ref().map(|r| r.writer.file_bytes as f64 / 1e6),
+            recorder_busy_s: recorders[c].as_ref().map(|r| r.writer.encode_s + r.writer.write_s),
+            recorder_blocked_s: recorders[c].as_ref().map(|r| r.send_blocked_s),
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
@@ -142,6 +154,15 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                 },
                 reps.join(" ")
             );
+            if let (Some(mb), Some(busy), Some(blocked)) =
+                (c.log_mb, c.recorder_busy_s, c.recorder_blocked_s)
+            {
+                println!(
+                    "{:<14} log {mb:.0} MB; recorder thread busy {busy:.2} s, run blocked on it \
+                     {blocked:.2} s (last repeat)",
+                    ""
+                );
+            }
         }
     }
     Ok(Outcome::Ok)

@@ -101,6 +101,19 @@ impl Shared {
     }
 }
 
+/// The recorder thread runs at the lowest priority (nice 19): encoding and compressing the
+/// log then uses the core time the solvers leave idle (their serial stages, the waits between
+/// the sides) instead of pre-empting a rayon worker, which would stall a whole parallel loop.
+/// Back-pressure still holds: when the queue is full the coupling threads wait for it.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // Linux applies PRIO_PROCESS to the one thread whose id is given. A refusal (a
+        // sandbox without the permission) only leaves the thread at normal priority.
+        let _ = rustix::process::setpriority_process(Some(rustix::thread::gettid()), 19);
+    }
+}
+
 /// A cloneable handle the coupling threads use to send messages to the recorder.
 #[derive(Clone)]
 pub struct RecorderSender {
@@ -176,7 +189,10 @@ impl Recorder {
         let policy = options.policy;
         let join = std::thread::Builder::new()
             .name("cosim-recorder".to_string())
-            .spawn(move || run(writer, rx, policy, thread_shared))
+            .spawn(move || {
+                lower_priority();
+                run(writer, rx, policy, thread_shared)
+            })
             .map_err(|e| CouplerError::Record {
                 path: path.display().to_string(),
                 detail: format!("cannot start the recorder thread: {e}"),

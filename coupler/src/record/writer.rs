@@ -42,7 +42,10 @@ pub struct LogOptions {
     /// Close and flush the current chunk when this much wall time has passed since the last
     /// flush, s (0: never by time). Default 1.0 s.
     pub flush_interval_s: f64,
-    /// zstd level (0 = zstd's default, 3). Default 0.
+    /// zstd level (0 = zstd's default, 3). Default 1: on one occupancy message of the quick
+    /// scene (2.9 MB of JSON), `zstd -b1 -e3` measured 454 MB/s for 2.36× at level 1 against
+    /// 227 MB/s for 2.61× at level 3, so level 1 halves the recorder's dominant cost for 10 %
+    /// more bytes.
     pub zstd_level: u32,
 }
 
@@ -52,7 +55,7 @@ impl Default for LogOptions {
             chunk_size_bytes: 4 << 20,
             flush_every_steps: 10,
             flush_interval_s: 1.0,
-            zstd_level: 0,
+            zstd_level: 1,
         }
     }
 }

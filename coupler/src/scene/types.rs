@@ -504,6 +504,11 @@ pub struct Transport {
     /// Seconds to wait for a child's reply to one request during the run (one fluid or DEM
     /// step of the largest scene is well under this). Default: 600.
     pub step_timeout_s: f64,
+    /// How a child's bulk arrays travel: "binary" (raw little-endian bytes after a `blob`
+    /// line, when the child accepts it; a child that does not falls back to base64) or
+    /// "base64" (every frame one self-contained JSON line, e.g. for inspecting the traffic).
+    /// Default: "binary".
+    pub bulk: crate::transport::wire::Bulk,
     /// The fluid side's backend. Default: built in.
     pub fluid: SideBackend,
     /// The DEM side's backend. Default: built in.
@@ -516,6 +521,7 @@ impl Default for Transport {
             mode: TransportMode::Thread,
             handshake_timeout_s: 30.0,
             step_timeout_s: 600.0,
+            bulk: crate::transport::wire::Bulk::Binary,
             fluid: SideBackend::default(),
             dem: SideBackend::default(),
         }

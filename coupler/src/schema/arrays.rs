@@ -21,6 +21,109 @@ thread_local! {
     static BYTES: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
     /// The base64 text of the array being encoded.
     static TEXT: RefCell<String> = const { RefCell::new(String::new()) };
+    /// The blob of a binary process frame, while one is encoded or decoded on this thread
+    /// ([`with_blob_sink`], [`with_blob_source`]).
+    static BLOB: RefCell<Blob> = const { RefCell::new(Blob::Off) };
+}
+
+/// What the bulk arrays serialised on this thread do with their bytes.
+enum Blob {
+    /// base64 strings (the log, and the process wire by default).
+    Off,
+    /// Serialising a binary frame: arrays append their bytes here and serialise a reference.
+    Sink(Vec<u8>),
+    /// Deserialising a binary frame: references are read from here.
+    Source(Vec<u8>),
+}
+
+/// The prefix of a bulk array stored in a frame's blob: `"bin:OFFSET:LEN"` (byte offset and
+/// byte length in the blob). base64 never holds a `:`, so the two forms cannot be confused.
+pub const BLOB_REF_PREFIX: &str = "bin:";
+
+/// Restores the thread's blob mode when a serialisation ends, also by unwinding.
+struct BlobGuard<'a>(&'a mut Vec<u8>);
+
+impl Drop for BlobGuard<'_> {
+    fn drop(&mut self) {
+        BLOB.with(|b| {
+            if let Blob::Sink(v) | Blob::Source(v) =
+                std::mem::replace(&mut *b.borrow_mut(), Blob::Off)
+            {
+                *self.0 = v;
+            }
+        });
+    }
+}
+
+/// Runs `f` (a serialisation) with the bulk arrays writing their little-endian bytes to the
+/// end of `sink` and serialising `"bin:OFFSET:LEN"` references instead of base64. `sink`'s
+/// buffer is moved in and back, so nothing is allocated once it has grown.
+pub fn with_blob_sink<R>(sink: &mut Vec<u8>, f: impl FnOnce() -> R) -> R {
+    BLOB.with(|b| *b.borrow_mut() = Blob::Sink(std::mem::take(sink)));
+    let _guard = BlobGuard(sink);
+    f()
+}
+
+/// Runs `f` (a deserialisation) with `"bin:OFFSET:LEN"` references read from `source`
+/// (base64 strings are still accepted).
+pub fn with_blob_source<R>(source: &mut Vec<u8>, f: impl FnOnce() -> R) -> R {
+    BLOB.with(|b| *b.borrow_mut() = Blob::Source(std::mem::take(source)));
+    let _guard = BlobGuard(source);
+    f()
+}
+
+/// Appends `values` to the blob sink and writes the reference to them into `text`; `false`
+/// when no sink is active.
+fn blob_append<T: LeElement>(values: &[T], text: &mut String) -> bool {
+    BLOB.with(|b| {
+        let mut b = b.borrow_mut();
+        let Blob::Sink(sink) = &mut *b else { return false };
+        let offset = sink.len();
+        sink.reserve(values.len() * T::SIZE);
+        for &v in values {
+            v.put_le(sink);
+        }
+        text.clear();
+        use std::fmt::Write as _;
+        let _ = write!(text, "{BLOB_REF_PREFIX}{offset}:{}", values.len() * T::SIZE);
+        true
+    })
+}
+
+/// Reads the values a `"bin:OFFSET:LEN"` reference (`reference` is the text after the prefix)
+/// points to in the blob source into `out` (cleared first).
+fn blob_read<T: LeElement>(reference: &str, out: &mut Vec<T>) -> Result<(), String> {
+    let bad = || format!("'{BLOB_REF_PREFIX}{reference}' is not a blob reference OFFSET:LEN");
+    let (o, l) = reference.split_once(':').ok_or_else(bad)?;
+    let (offset, len): (usize, usize) =
+        (o.parse().map_err(|_| bad())?, l.parse().map_err(|_| bad())?);
+    BLOB.with(|b| {
+        let b = b.borrow();
+        let Blob::Source(blob) = &*b else {
+            return Err(format!(
+                "a blob reference '{BLOB_REF_PREFIX}{reference}' outside a binary frame (no \
+                 `blob` frame came before this one)"
+            ));
+        };
+        let end = offset.checked_add(len).filter(|&e| e <= blob.len()).ok_or_else(|| {
+            format!(
+                "the blob reference '{BLOB_REF_PREFIX}{reference}' runs past the end of the \
+                 {}-byte blob",
+                blob.len()
+            )
+        })?;
+        if len % T::SIZE != 0 {
+            return Err(format!(
+                "{len} bytes is not a whole number of {} values ({} bytes each)",
+                T::NAME,
+                T::SIZE
+            ));
+        }
+        out.clear();
+        out.reserve(len / T::SIZE);
+        out.extend(blob[offset..end].chunks_exact(T::SIZE).map(T::get_le));
+        Ok(())
+    })
 }
 
 /// Element types that can travel in a base64 array.
@@ -140,7 +243,14 @@ macro_rules! le_array {
 
         impl Serialize for $name {
             fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-                with_base64(&self.0, |text| serializer.serialize_str(text))
+                let in_blob = TEXT.with(|t| {
+                    let mut t = t.borrow_mut();
+                    blob_append(&self.0, &mut t).then(|| t.clone())
+                });
+                match in_blob {
+                    Some(reference) => serializer.serialize_str(&reference),
+                    None => with_base64(&self.0, |text| serializer.serialize_str(text)),
+                }
             }
         }
 
@@ -154,7 +264,11 @@ macro_rules! le_array {
                     }
                     fn visit_str<E: de::Error>(self, text: &str) -> Result<$name, E> {
                         let mut out = Vec::new();
-                        decode_base64_into::<$t>(text, &mut out).map_err(E::custom)?;
+                        match text.strip_prefix(BLOB_REF_PREFIX) {
+                            Some(reference) => blob_read::<$t>(reference, &mut out),
+                            None => decode_base64_into::<$t>(text, &mut out),
+                        }
+                        .map_err(E::custom)?;
                         Ok($name(out))
                     }
                 }

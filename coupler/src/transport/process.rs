@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
 
-use super::wire::{self, Frame};
+use super::wire::{self, Bulk, Frame};
 use crate::CouplerError;
 use crate::backend::{
     DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
@@ -44,6 +44,9 @@ pub struct ProcessSpec {
     pub handshake_timeout_s: f64,
     /// Longest wait for any other reply, s. Default 600.
     pub step_timeout_s: f64,
+    /// The bulk-array encoding offered first in `hello` (base64 is always offered too).
+    /// Default [`Bulk::Binary`].
+    pub bulk: Bulk,
 }
 
 impl ProcessSpec {
@@ -55,6 +58,7 @@ impl ProcessSpec {
             stderr_log: None,
             handshake_timeout_s: 30.0,
             step_timeout_s: 600.0,
+            bulk: Bulk::Binary,
         }
     }
 
@@ -81,7 +85,7 @@ pub struct RunContext {
 }
 
 enum ReadEvent {
-    Line(Vec<u8>),
+    Frame(wire::RawFrame),
     Eof,
     Failed(std::io::Error),
 }
@@ -97,6 +101,9 @@ struct ChildSide {
     step_timeout: Duration,
     step: u64,
     failed: bool,
+    /// The bulk encoding the child chose in `welcome` (what it is sent).
+    bulk: Bulk,
+    writer: wire::FrameWriter,
 }
 
 fn timeout(seconds: f64) -> Duration {
@@ -134,13 +141,13 @@ impl ChildSide {
         let reader = std::thread::Builder::new().name(name).spawn(move || {
             let mut r = BufReader::with_capacity(1 << 20, stdout);
             loop {
-                let mut buf = Vec::new();
-                let ev = match wire::read_line(&mut r, &mut buf) {
-                    Ok(true) => ReadEvent::Line(buf),
+                let mut raw = wire::RawFrame::default();
+                let ev = match wire::read_frame(&mut r, &mut raw) {
+                    Ok(true) => ReadEvent::Frame(raw),
                     Ok(false) => ReadEvent::Eof,
                     Err(e) => ReadEvent::Failed(e),
                 };
-                let stop = !matches!(ev, ReadEvent::Line(_));
+                let stop = !matches!(ev, ReadEvent::Frame(_));
                 if tx.send(ev).is_err() || stop {
                     break;
                 }
@@ -178,6 +185,8 @@ impl ChildSide {
             step_timeout: timeout(spec.step_timeout_s),
             step: 0,
             failed: false,
+            bulk: Bulk::Base64,
+            writer: wire::FrameWriter::default(),
         })
     }
 
@@ -233,7 +242,7 @@ impl ChildSide {
             return Err(self.error(FaultKind::PeerExited, "the child already failed".into()));
         }
         let r = match self.stdin.as_mut() {
-            Some(w) => wire::write_frame(w, frame),
+            Some(w) => self.writer.write(w, frame, self.bulk),
             None => Err(std::io::Error::other("stdin closed")),
         };
         if let Err(e) = r {
@@ -265,7 +274,7 @@ impl ChildSide {
             Err(RecvTimeoutError::Disconnected) => ReadEvent::Eof,
         };
         match ev {
-            ReadEvent::Line(line) => match wire::decode(&line) {
+            ReadEvent::Frame(mut raw) => match wire::decode_frame(&mut raw) {
                 Ok(Frame::Error { step, detail }) => {
                     self.step = self.step.max(step);
                     Err(self.error(FaultKind::Backend, format!("it reported: {detail}")))
@@ -324,10 +333,24 @@ impl ChildSide {
             scene_toml: ctx.scene_toml.clone(),
             particles: ctx.particles.clone(),
             handover: ctx.handover.clone(),
+            bulk: match spec.bulk {
+                Bulk::Binary => vec![Bulk::Binary, Bulk::Base64],
+                Bulk::Base64 => vec![Bulk::Base64],
+            },
         };
         self.send(&hello)?;
         match self.recv("hello", timeout(spec.handshake_timeout_s))? {
-            Frame::Welcome { hello, grid, properties } => {
+            Frame::Welcome { hello, grid, properties, bulk } => {
+                let bulk = bulk.unwrap_or_default();
+                if bulk == Bulk::Binary && spec.bulk != Bulk::Binary {
+                    return Err(self.error(
+                        FaultKind::Protocol,
+                        "it chose the binary bulk encoding, which `hello` did not offer \
+                         (transport.bulk = \"base64\" in the scene)"
+                            .into(),
+                    ));
+                }
+                self.bulk = bulk;
                 if hello.side != self.side {
                     return Err(self.error(
                         FaultKind::Protocol,

@@ -37,6 +37,10 @@ pub enum Frame {
         particles: Vec<crate::scene::types::ParticleSpec>,
         /// Handover mode of eqs. 7–8: "overwrite" or "source".
         handover: String,
+        /// The bulk-array encodings the coupler reads, in its order of preference; the side
+        /// picks one in `welcome` (absent: `base64` only).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        bulk: Vec<Bulk>,
     },
     /// Side → coupler, reply to `hello`: the side's identity, and its handshake data (the
     /// fluid side sends `grid`, the DEM side sends `properties`).
@@ -49,6 +53,17 @@ pub enum Frame {
         /// The static particle properties (DEM side).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         properties: Option<ParticleProperties>,
+        /// The bulk-array encoding the side wants to receive, one of those `hello` offered
+        /// (absent: `base64`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        bulk: Option<Bulk>,
+    },
+    /// Either direction, binary encoding only: the next `bytes` bytes after this line are the
+    /// blob of the frame on the line after them, whose bulk arrays are `"bin:OFFSET:LEN"`
+    /// references into it.
+    Blob {
+        /// Length of the blob, bytes.
+        bytes: u64,
     },
     /// Coupler → DEM: start on this grid; reply `dem_started`.
     StartDem {
@@ -141,6 +156,7 @@ impl Frame {
         match self {
             Frame::Hello { .. } => "hello",
             Frame::Welcome { .. } => "welcome",
+            Frame::Blob { .. } => "blob",
             Frame::StartDem { .. } => "start_dem",
             Frame::DemStarted { .. } => "dem_started",
             Frame::StartFluid { .. } => "start_fluid",
@@ -167,11 +183,128 @@ pub fn frame_schema() -> String {
     serde_json::to_string_pretty(&schema).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
 }
 
-/// Writes `frame` as one line and flushes.
+/// How the bulk arrays ([`crate::schema::F64Array`], …) of a frame travel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Bulk {
+    /// base64 strings inside the JSON line (readable by any JSON tool; 4/3 of the bytes, and
+    /// every byte passes an encoder and a JSON string scanner).
+    #[default]
+    Base64,
+    /// The raw little-endian bytes in a blob sent just before the JSON line (a `blob` frame,
+    /// then the bytes), referenced as `"bin:OFFSET:LEN"`.
+    Binary,
+}
+
+impl Bulk {
+    /// The name used in scenes and frames.
+    pub fn name(self) -> &'static str {
+        match self {
+            Bulk::Base64 => "base64",
+            Bulk::Binary => "binary",
+        }
+    }
+}
+
+/// Writes `frame` as one line, bulk arrays as base64, and flushes.
 pub fn write_frame(out: &mut (impl Write + ?Sized), frame: &Frame) -> std::io::Result<()> {
     serde_json::to_writer(&mut *out, frame).map_err(std::io::Error::other)?;
     out.write_all(b"\n")?;
     out.flush()
+}
+
+/// Writes frames in either bulk encoding, keeping its buffers from frame to frame.
+#[derive(Debug, Default)]
+pub struct FrameWriter {
+    json: Vec<u8>,
+    blob: Vec<u8>,
+}
+
+impl FrameWriter {
+    /// Writes `frame` with its bulk arrays encoded as `bulk`, and flushes. A binary frame
+    /// without bulk arrays is a plain line.
+    pub fn write(
+        &mut self,
+        out: &mut (impl Write + ?Sized),
+        frame: &Frame,
+        bulk: Bulk,
+    ) -> std::io::Result<()> {
+        if bulk == Bulk::Base64 {
+            return write_frame(out, frame);
+        }
+        self.json.clear();
+        self.blob.clear();
+        let (json, blob) = (&mut self.json, &mut self.blob);
+        crate::schema::arrays::with_blob_sink(blob, || serde_json::to_writer(&mut *json, frame))
+            .map_err(std::io::Error::other)?;
+        if !self.blob.is_empty() {
+            serde_json::to_writer(&mut *out, &Frame::Blob { bytes: self.blob.len() as u64 })
+                .map_err(std::io::Error::other)?;
+            out.write_all(b"\n")?;
+            out.write_all(&self.blob)?;
+        }
+        out.write_all(&self.json)?;
+        out.write_all(b"\n")?;
+        out.flush()
+    }
+}
+
+/// One frame as read off a stream: its JSON line, and the blob sent before it (empty when
+/// there was none). Its buffers are reused from frame to frame.
+#[derive(Debug, Default)]
+pub struct RawFrame {
+    /// The JSON line, with its `\n`.
+    pub line: Vec<u8>,
+    /// The blob of a binary frame.
+    pub blob: Vec<u8>,
+    /// Whether a `blob` record came before the line.
+    pub binary: bool,
+}
+
+/// Whether `line` is a `blob` frame; its length if so (a short line naming the type `blob`).
+fn blob_length(line: &[u8]) -> Result<Option<usize>, String> {
+    if line.len() > 200 || !line.windows(6).any(|w| w == b"\"blob\"") {
+        return Ok(None);
+    }
+    match decode(line)? {
+        Frame::Blob { bytes } => usize::try_from(bytes)
+            .ok()
+            .filter(|&b| b <= MAX_FRAME_BYTES)
+            .map(Some)
+            .ok_or_else(|| format!("a blob of {bytes} bytes is longer than {MAX_FRAME_BYTES}")),
+        _ => Ok(None),
+    }
+}
+
+/// Reads the next frame (a `blob` line and its bytes first, if the frame is binary) into
+/// `raw`. `Ok(false)` at the end of the stream before a frame began.
+pub fn read_frame(input: &mut impl BufRead, raw: &mut RawFrame) -> std::io::Result<bool> {
+    raw.blob.clear();
+    raw.binary = false;
+    if !read_line(input, &mut raw.line)? {
+        return Ok(false);
+    }
+    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
+    if let Some(n) = blob_length(&raw.line).map_err(invalid)? {
+        raw.binary = true;
+        raw.blob.resize(n, 0);
+        input
+            .read_exact(&mut raw.blob)
+            .map_err(|e| invalid(format!("the stream ended inside a {n}-byte blob ({e})")))?;
+        if !read_line(input, &mut raw.line)? {
+            return Err(invalid(format!("a {n}-byte blob with no frame line after it")));
+        }
+    }
+    Ok(true)
+}
+
+/// Decodes a frame read by [`read_frame`], resolving its blob references.
+pub fn decode_frame(raw: &mut RawFrame) -> Result<Frame, String> {
+    let RawFrame { line, blob, binary } = raw;
+    if !*binary {
+        return decode(line);
+    }
+    crate::schema::arrays::with_blob_source(blob, || decode(line))
 }
 
 /// Reads one line into `buf` (cleared first). `Ok(false)` at the end of the stream.
@@ -257,12 +390,73 @@ mod tests {
             "error",
             "shutdown",
             "bye",
+            "blob",
         ] {
             assert!(doc.contains(&format!("| `{kind}` |")), "PROTOCOL.md has no row for `{kind}`");
             assert!(schema.contains(&format!("\"{kind}\"")), "the schema lacks `{kind}`");
         }
         assert_eq!(Frame::StartDem { grid: g() }.kind(), "start_dem");
         assert!(doc.contains(crate::schema::SCHEMA_VERSION), "PROTOCOL.md names the version");
+    }
+
+    fn loads_frame() -> Frame {
+        Frame::AdvanceDem {
+            control: StepControl { step: 2, t_s: 0.5, dt_s: 1e-3, n_sub: 4 },
+            loads: HydroLoads {
+                step: 2,
+                ids: vec![7, 9].into(),
+                force_n: vec![1.0, -0.0, f64::MIN_POSITIVE, 1e300, -3.5, 0.1 + 0.2].into(),
+                torque_n_m: vec![0.0; 6].into(),
+            },
+        }
+    }
+
+    #[test]
+    fn binary_frames_round_trip_bit_exactly_and_read_like_base64_ones() {
+        let f = loads_frame();
+        let mut w = FrameWriter::default();
+        let mut stream = Vec::new();
+        w.write(&mut stream, &f, Bulk::Binary).expect("binary");
+        w.write(&mut stream, &f, Bulk::Base64).expect("base64");
+        w.write(&mut stream, &Frame::Bye {}, Bulk::Binary).expect("no arrays");
+        // blob line + 2 ids (8 bytes) + 12 f64 (96 bytes) + frame line; then two plain lines.
+        assert!(stream.starts_with(b"{\"type\":\"blob\",\"bytes\":104}\n"));
+        let mut r = std::io::BufReader::new(&stream[..]);
+        let mut raw = RawFrame::default();
+        for expected in [&f, &f, &Frame::Bye {}] {
+            assert!(read_frame(&mut r, &mut raw).expect("read"));
+            assert_eq!(&decode_frame(&mut raw).expect("decode"), expected);
+        }
+        assert!(!read_frame(&mut r, &mut raw).expect("end"));
+    }
+
+    #[test]
+    fn broken_binary_frames_name_the_problem() {
+        let mut w = FrameWriter::default();
+        let mut good = Vec::new();
+        w.write(&mut good, &loads_frame(), Bulk::Binary).expect("binary");
+        let blob_line = good.iter().position(|&b| b == b'\n').expect("a line") + 1;
+        let read = |bytes: &[u8]| {
+            let mut raw = RawFrame::default();
+            read_frame(&mut std::io::BufReader::new(bytes), &mut raw)
+                .map_err(|e| e.to_string())
+                .and_then(|_| decode_frame(&mut raw))
+        };
+        let e = read(&good[..blob_line + 50]).expect_err("cut inside the blob");
+        assert!(e.contains("ended inside a 104-byte blob"), "{e}");
+        let e = read(&good[..blob_line + 104]).expect_err("no frame line");
+        assert!(e.contains("no frame line after it"), "{e}");
+        let e = read(&good[blob_line + 104..]).expect_err("the line without its blob");
+        assert!(e.contains("outside a binary frame"), "{e}");
+        let mut bad = good.clone();
+        let at = bad.windows(8).position(|w| w == b"bin:8:48").expect("force_n reference");
+        bad[at..at + 8].copy_from_slice(b"bin:96:8");
+        assert!(read(&bad).is_ok(), "the last 8 bytes of the blob are a valid reference");
+        bad[at..at + 8].copy_from_slice(b"bin:97:8");
+        let e = read(&bad).expect_err("past the end");
+        assert!(e.contains("runs past the end of the 104-byte blob"), "{e}");
+        let e = read(b"{\"type\":\"blob\",\"bytes\":2000000000}\n").expect_err("huge");
+        assert!(e.contains("longer than"), "{e}");
     }
 
     #[test]

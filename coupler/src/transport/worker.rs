@@ -8,7 +8,7 @@
 
 use std::io::{BufRead, Write};
 
-use super::wire::{self, Frame};
+use super::wire::{self, Bulk, Frame};
 use crate::CouplerError;
 use crate::backend::{DemBackend, FluidBackend};
 use crate::exchange::Handover;
@@ -19,8 +19,44 @@ fn io(step: u64, e: &std::io::Error) -> CouplerError {
     wire::io_error(Side::Coupler, step, "the coupler's stream", e)
 }
 
-fn reply(out: &mut impl Write, step: u64, f: &Frame) -> Result<(), CouplerError> {
-    wire::write_frame(out, f).map_err(|e| io(step, &e))
+/// The child's end of the two streams, with the bulk encoding agreed in the handshake.
+pub struct Connection<R, W> {
+    input: R,
+    out: W,
+    raw: wire::RawFrame,
+    writer: wire::FrameWriter,
+    bulk: Bulk,
+}
+
+impl<R: BufRead, W: Write> Connection<R, W> {
+    /// A connection writing base64 until [`Connection::set_bulk`].
+    pub fn new(input: R, out: W) -> Self {
+        Self {
+            input,
+            out,
+            raw: wire::RawFrame::default(),
+            writer: wire::FrameWriter::default(),
+            bulk: Bulk::Base64,
+        }
+    }
+
+    /// The encoding of the bulk arrays in the frames written from now on.
+    pub fn set_bulk(&mut self, bulk: Bulk) {
+        self.bulk = bulk;
+    }
+
+    /// The next request: `None` at the end of the input, `Some(Err)` for a line that is not
+    /// a frame.
+    fn next(&mut self, step: u64) -> Result<Option<Result<Frame, String>>, CouplerError> {
+        if !wire::read_frame(&mut self.input, &mut self.raw).map_err(|e| io(step, &e))? {
+            return Ok(None);
+        }
+        Ok(Some(wire::decode_frame(&mut self.raw)))
+    }
+
+    fn reply(&mut self, step: u64, f: &Frame) -> Result<(), CouplerError> {
+        self.writer.write(&mut self.out, f, self.bulk).map_err(|e| io(step, &e))
+    }
 }
 
 fn error_frame(step: u64, e: &CouplerError) -> Frame {
@@ -30,40 +66,40 @@ fn error_frame(step: u64, e: &CouplerError) -> Frame {
 /// Serves the built-in backend of `side` (`Side::Fluid` or `Side::Dem`) until `shutdown` or
 /// the end of `input`. Errors: the streams failed, or the first frame is not a valid `hello`
 /// (an `error` frame saying why is sent first).
-pub fn serve(side: Side, mut input: impl BufRead, mut out: impl Write) -> Result<(), CouplerError> {
-    let mut buf = Vec::new();
-    if !wire::read_line(&mut input, &mut buf).map_err(|e| io(0, &e))? {
+pub fn serve(side: Side, input: impl BufRead, out: impl Write) -> Result<(), CouplerError> {
+    let mut conn = Connection::new(input, out);
+    let Some(first) = conn.next(0)? else {
         return Ok(());
-    }
-    let refuse = |out: &mut dyn Write, detail: String| -> CouplerError {
+    };
+    let refuse = |conn: &mut Connection<_, _>, detail: String| -> CouplerError {
         let e = CouplerError::Protocol { side: "coupler".into(), step: 0, detail };
-        let _ = wire::write_frame(&mut *out, &error_frame(0, &e));
+        let _ = conn.reply(0, &error_frame(0, &e));
         e
     };
-    let (schema_version, asked, scene_toml, particles, handover) = match wire::decode(&buf) {
-        Ok(Frame::Hello { schema_version, side, scene_toml, particles, handover }) => {
-            (schema_version, side, scene_toml, particles, handover)
+    let (schema_version, asked, scene_toml, particles, handover, bulk) = match first {
+        Ok(Frame::Hello { schema_version, side, scene_toml, particles, handover, bulk }) => {
+            (schema_version, side, scene_toml, particles, handover, bulk)
         }
         Ok(other) => {
             return Err(refuse(
-                &mut out,
+                &mut conn,
                 format!("the first frame is `{}`, not `hello`", other.kind()),
             ));
         }
-        Err(e) => return Err(refuse(&mut out, e)),
+        Err(e) => return Err(refuse(&mut conn, e)),
     };
     if asked != side {
         return Err(refuse(
-            &mut out,
+            &mut conn,
             format!("this worker serves the {side} side, but `hello` asks for the {asked} side"),
         ));
     }
     if let Err(e) = crate::schema::check_compatible(Side::Coupler, &schema_version) {
-        return Err(refuse(&mut out, e.to_string()));
+        return Err(refuse(&mut conn, e.to_string()));
     }
     let Some(handover) = Handover::from_name(&handover) else {
         return Err(refuse(
-            &mut out,
+            &mut conn,
             format!("handover '{handover}' is not one of \"overwrite\", \"source\""),
         ));
     };
@@ -72,10 +108,13 @@ pub fn serve(side: Side, mut input: impl BufRead, mut out: impl Write) -> Result
     let setup = match built {
         Ok((setup, _)) => setup,
         Err(e) => {
-            reply(&mut out, 0, &error_frame(0, &e))?;
+            conn.reply(0, &error_frame(0, &e))?;
             return Err(e);
         }
     };
+    // Binary bulk arrays when the coupler offers them (they skip base64 and the JSON string
+    // scan of every byte).
+    conn.set_bulk(if bulk.contains(&Bulk::Binary) { Bulk::Binary } else { Bulk::Base64 });
     let hello = Hello {
         schema_version: SCHEMA_VERSION.into(),
         side,
@@ -84,20 +123,20 @@ pub fn serve(side: Side, mut input: impl BufRead, mut out: impl Write) -> Result
     };
     match side {
         Side::Fluid => match crate::backend::build::build_fluid(&setup) {
-            Ok(b) => serve_fluid(b, hello, input, out),
+            Ok(b) => serve_fluid(b, hello, &mut conn),
             Err(e) => {
-                reply(&mut out, 0, &error_frame(0, &e))?;
+                conn.reply(0, &error_frame(0, &e))?;
                 Err(e)
             }
         },
         Side::Dem => match crate::backend::build::build_dem(&setup) {
-            Ok(b) => serve_dem(b, hello, input, out),
+            Ok(b) => serve_dem(b, hello, &mut conn),
             Err(e) => {
-                reply(&mut out, 0, &error_frame(0, &e))?;
+                conn.reply(0, &error_frame(0, &e))?;
                 Err(e)
             }
         },
-        Side::Coupler => Err(refuse(&mut out, "a worker serves the fluid or the DEM side".into())),
+        Side::Coupler => Err(refuse(&mut conn, "a worker serves the fluid or the DEM side".into())),
     }
 }
 
@@ -105,15 +144,14 @@ pub fn serve(side: Side, mut input: impl BufRead, mut out: impl Write) -> Result
 pub fn serve_fluid<F: FluidBackend>(
     mut backend: F,
     hello: Hello,
-    mut input: impl BufRead,
-    mut out: impl Write,
+    conn: &mut Connection<impl BufRead, impl Write>,
 ) -> Result<(), CouplerError> {
-    let welcome = Frame::Welcome { hello, grid: Some(backend.grid()), properties: None };
-    reply(&mut out, 0, &welcome)?;
-    let mut buf = Vec::new();
+    let bulk = Some(conn.bulk);
+    let welcome = Frame::Welcome { hello, grid: Some(backend.grid()), properties: None, bulk };
+    conn.reply(0, &welcome)?;
     let mut step = 0;
-    while wire::read_line(&mut input, &mut buf).map_err(|e| io(step, &e))? {
-        let answer = match wire::decode(&buf) {
+    while let Some(request) = conn.next(step)? {
+        let answer = match request {
             Ok(Frame::StartFluid { properties, kinematics, occupancy }) => backend
                 .start(&properties, &kinematics, &occupancy)
                 .map(|report| Frame::Exchanged { report }),
@@ -129,12 +167,12 @@ pub fn serve_fluid<F: FluidBackend>(
             Ok(Frame::Snapshot { step: s }) => {
                 backend.snapshot(s).map(|snapshot| Frame::FluidSnapshot { snapshot })
             }
-            Ok(Frame::Shutdown {}) => return reply(&mut out, step, &Frame::Bye {}),
+            Ok(Frame::Shutdown {}) => return conn.reply(step, &Frame::Bye {}),
             Ok(other) => Err(unexpected_request(Side::Fluid, step, &other)),
             Err(detail) => Err(CouplerError::Protocol { side: "coupler".into(), step, detail }),
         };
         let frame = answer.unwrap_or_else(|e| error_frame(step, &e));
-        reply(&mut out, step, &frame)?;
+        conn.reply(step, &frame)?;
     }
     Ok(())
 }
@@ -143,15 +181,15 @@ pub fn serve_fluid<F: FluidBackend>(
 pub fn serve_dem<D: DemBackend>(
     mut backend: D,
     hello: Hello,
-    mut input: impl BufRead,
-    mut out: impl Write,
+    conn: &mut Connection<impl BufRead, impl Write>,
 ) -> Result<(), CouplerError> {
-    let welcome = Frame::Welcome { hello, grid: None, properties: Some(backend.properties()) };
-    reply(&mut out, 0, &welcome)?;
-    let mut buf = Vec::new();
+    let bulk = Some(conn.bulk);
+    let welcome =
+        Frame::Welcome { hello, grid: None, properties: Some(backend.properties()), bulk };
+    conn.reply(0, &welcome)?;
     let mut step = 0;
-    while wire::read_line(&mut input, &mut buf).map_err(|e| io(step, &e))? {
-        let answer = match wire::decode(&buf) {
+    while let Some(request) = conn.next(step)? {
+        let answer = match request {
             Ok(Frame::StartDem { grid }) => backend
                 .start(&grid)
                 .map(|(kinematics, occupancy)| Frame::DemStarted { kinematics, occupancy }),
@@ -161,12 +199,12 @@ pub fn serve_dem<D: DemBackend>(
                     Frame::DemAdvanced { kinematics, occupancy, diagnostics }
                 })
             }
-            Ok(Frame::Shutdown {}) => return reply(&mut out, step, &Frame::Bye {}),
+            Ok(Frame::Shutdown {}) => return conn.reply(step, &Frame::Bye {}),
             Ok(other) => Err(unexpected_request(Side::Dem, step, &other)),
             Err(detail) => Err(CouplerError::Protocol { side: "coupler".into(), step, detail }),
         };
         let frame = answer.unwrap_or_else(|e| error_frame(step, &e));
-        reply(&mut out, step, &frame)?;
+        conn.reply(step, &frame)?;
     }
     Ok(())
 }
