@@ -18,6 +18,7 @@ pub mod scene;
 pub mod schema;
 pub mod substep;
 pub mod transport;
+pub mod sweep;
 pub mod verify;
 pub mod viz;
 

@@ -8,6 +8,7 @@ mod inspect;
 mod replay;
 mod run;
 mod scenes;
+mod sweep;
 mod verify;
 
 use std::path::PathBuf;
@@ -231,6 +232,28 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Speed against error: run each case over a ladder of settings and record, per run, the
+    /// settings, the error against the case's reference, the wall time and the threads.
+    ///
+    /// Writes DIR/<case>.csv (one row per run), DIR/<case>.png (|error| against wall time,
+    /// log-log, the Pareto front joined) and DIR/sweep.json (machine, rows, fronts; re-running
+    /// a case into the same folder replaces only that case). Cases: restitution, occupancy,
+    /// projection, stokes-layer, sheet-flow-quick, tencate-re4.1 (default: all). `--size full`
+    /// took 25 min on 2 loaded cores; progress goes to stderr.
+    Sweep {
+        /// Case names (default: all).
+        #[arg(value_name = "CASE")]
+        cases: Vec<String>,
+        /// Ladder size: `test` (tiny ladders, seconds) or `full` (the ladders, bounded).
+        #[arg(long, value_enum, default_value_t = SizeArg::Full)]
+        size: SizeArg,
+        /// Print every row as JSON on stdout (one array) instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Output folder.
+        #[arg(long, value_name = "DIR", default_value = "runs/sweep")]
+        out: PathBuf,
+    },
 }
 
 /// `cosim run --mode`.
@@ -307,6 +330,9 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
         }
         Command::Bench(BenchCommand::Transport { steps, repeats, json }) => {
             bench::transport(steps, repeats, json)
+        }
+        Command::Bench(BenchCommand::Sweep { cases, size, json, out }) => {
+            sweep::sweep(&cases, size, json, &out)
         }
         Command::Protocol => {
             println!("{}", crate::transport::wire::frame_schema());

@@ -21,6 +21,28 @@ const CASE: &str = "occupancy";
 
 /// Worst relative volume error over five positions and the four locations at `d_over_h`.
 pub fn volume_error(d_over_h: f64) -> f64 {
+    volume_error_with(d_over_h, None)
+}
+
+/// A sphere as a general shape: occupancy samples it with point queries.
+#[derive(Debug, Clone, Copy)]
+pub struct SampledSphere {
+    /// Radius, m.
+    pub radius_m: f64,
+}
+
+impl occupancy::InsideQuery for SampledSphere {
+    fn contains_local(&self, p_m: [f64; 3]) -> bool {
+        p_m[0] * p_m[0] + p_m[1] * p_m[1] + p_m[2] * p_m[2] <= self.radius_m * self.radius_m
+    }
+    fn bounding_radius_m(&self) -> f64 {
+        self.radius_m
+    }
+}
+
+/// [`volume_error`] of the sphere integrated exactly (`samples_per_axis` None) or sampled as a
+/// general shape with `samples_per_axis`³ point queries per cell.
+pub fn volume_error_with(d_over_h: f64, samples_per_axis: Option<usize>) -> f64 {
     let h = 1.0 / d_over_h;
     let n = (3.0 * d_over_h) as usize;
     let g = GridSpec { n: [n; 3], spacing_m: h, origin_m: [0.0; 3], periodic: [true; 3] };
@@ -31,13 +53,15 @@ pub fn volume_error(d_over_h: f64) -> f64 {
     for k in 0..5 {
         let s = k as f64 / 5.0;
         let c = [1.5 + 0.37 * s * h, 1.5 + 0.61 * s * h, 1.5 + 0.13 * s * h];
-        occupancy::compute(
-            &g,
-            &OccupancyParams::default(),
-            &[c],
-            &[Body::Sphere { radius_m: r }],
-            &mut occ,
-        );
+        let sampled = SampledSphere { radius_m: r };
+        let (params, body) = match samples_per_axis {
+            None => (OccupancyParams::default(), Body::Sphere { radius_m: r }),
+            Some(n) => (
+                OccupancyParams { samples_per_axis: n },
+                Body::General { shape: &sampled, orientation: [0.0, 0.0, 0.0, 1.0] },
+            ),
+        };
+        occupancy::compute(&g, &params, &[c], &[body], &mut occ);
         for loc in LOCATIONS {
             worst = worst.max(((occ.volume_m3(&g, loc, 0) - v) / v).abs());
         }

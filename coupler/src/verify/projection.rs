@@ -61,6 +61,61 @@ fn name(s: PressureSolver) -> String {
     }
 }
 
+/// The tight PCG reference of the settling-blob comparison (relative residual 1e-13).
+pub const REFERENCE_SOLVER: PressureSolver = REFERENCE;
+
+/// Result of [`settle_blob`].
+#[derive(Debug, Clone)]
+pub struct BlobRun {
+    /// Velocity field after the last step, m/s.
+    pub velocity_m_s: FaceField,
+    /// Max relative divergence over the run.
+    pub max_divergence: f64,
+    /// CG iterations in all (0 for Dodd–Ferrante).
+    pub cg_iterations: usize,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// The settling blob: `n`³ cells, a sphere of density ratio `ratio` sinking from rest for
+/// `steps` steps of 2 ms with pressure solver `solver`.
+pub fn settle_blob(
+    n: usize,
+    ratio: f64,
+    solver: PressureSolver,
+    steps: usize,
+) -> Result<BlobRun, CouplerError> {
+    let t0 = Instant::now();
+    let (grid, mut s, mut state) = setup(n, ratio, solver)?;
+    let force = FaceField::zeros(&grid);
+    let dt = 2e-3;
+    let mut max_div = 0.0_f64;
+    let mut iters = 0;
+    for _ in 0..steps {
+        let d = s.step(&mut state, &force, dt)?;
+        max_div = max_div.max(d.divergence_relative);
+        iters += d.cg_iterations;
+    }
+    Ok(BlobRun {
+        velocity_m_s: state.velocity_m_s,
+        max_divergence: max_div,
+        cg_iterations: iters,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Relative L2 difference ‖a − b‖ / ‖b‖ over all three face components.
+pub fn relative_l2(a: &FaceField, b: &FaceField) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for c in 0..3 {
+        for (x, y) in a.c[c].iter().zip(&b.c[c]) {
+            num += (x - y) * (x - y);
+            den += y * y;
+        }
+    }
+    (num / den).sqrt()
+}
+
 /// Runs the case: 16³ at [`Size::Test`], 32³ at [`Size::Full`].
 pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     let (n, steps) = match size {
@@ -100,29 +155,12 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     for ratio in [1.3, 3.0] {
         let mut fields = Vec::new();
         for solver in [REFERENCE, PressureSolver::DoddFerrante, LOOSE] {
-            let t0 = Instant::now();
-            let (grid, mut s, mut state) = setup(n, ratio, solver)?;
-            let force = FaceField::zeros(&grid);
-            let dt = 2e-3;
-            let mut max_div = 0.0_f64;
-            let mut iters = 0;
-            for _ in 0..steps {
-                let d = s.step(&mut state, &force, dt)?;
-                max_div = max_div.max(d.divergence_relative);
-                iters += d.cg_iterations;
-            }
-            fields.push((solver, state.velocity_m_s, max_div, iters, t0.elapsed().as_secs_f64()));
+            let b = settle_blob(n, ratio, solver, steps)?;
+            fields.push((solver, b.velocity_m_s, b.max_divergence, b.cg_iterations, b.wall_s));
         }
         let (_, reference, ..) = &fields[0];
         for (solver, vel, max_div, iters, wall) in &fields[1..] {
-            let (mut num, mut den) = (0.0, 0.0);
-            for c in 0..3 {
-                for (a, b) in vel.c[c].iter().zip(&reference.c[c]) {
-                    num += (a - b) * (a - b);
-                    den += b * b;
-                }
-            }
-            let diff = (num / den).sqrt();
+            let diff = relative_l2(vel, reference);
             let tol = if *solver == PressureSolver::DoddFerrante { 0.05 } else { 1e-6 };
             checks.push(Check::within(CASE,
                 format!(

@@ -17,15 +17,26 @@ use crate::CouplerError;
 const CASE: &str = "restitution";
 
 /// Result of one impact.
-struct Impact {
-    e: f64,
-    t_contact_s: f64,
-    t_formula_s: f64,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Impact {
+    /// Measured restitution (outgoing over incoming normal relative speed).
+    pub e: f64,
+    /// Measured contact time (interpolated zero crossings of the overlap), s.
+    pub t_contact_s: f64,
+    /// Spring–dashpot contact time t_c, s.
+    pub t_formula_s: f64,
 }
 
 /// One head-on impact; `wall` = sphere onto a plane, else two equal spheres.
 fn impact(e: f64, wall: bool, courant: f64) -> Result<Impact, CouplerError> {
-    let (k_n, r, rho, v0) = (1000.0, 0.005, 1318.0, 0.2);
+    impact_with(1000.0, e, wall, courant)
+}
+
+/// One head-on impact (radius 5 mm, 1318 kg/m³, 0.2 m/s) with normal stiffness
+/// `k_n_n_m` (N/m), restitution `e` and sub-steps per contact time `courant` (C);
+/// `wall` = sphere onto a plane, else two equal spheres.
+pub fn impact_with(k_n_n_m: f64, e: f64, wall: bool, courant: f64) -> Result<Impact, CouplerError> {
+    let (k_n, r, rho, v0) = (k_n_n_m, 0.005, 1318.0, 0.2);
     let law = ContactLaw::from_restitution(k_n, e, 0.0, 0.8)?;
     let mut world = World::new(
         Vec3::new(-0.1, -0.1, -0.1),
@@ -62,7 +73,10 @@ fn impact(e: f64, wall: bool, courant: f64) -> Result<Impact, CouplerError> {
     let v_in = rel_v(&p);
     let (mut t, mut d_prev) = (0.0, overlap(&p));
     let (mut t_start, mut t_end) = (None, None);
-    while t < 20.0 * t_formula_s {
+    // Long enough for the approach (gap 0.7 mm per sphere at closing speed v0) and 20 contact
+    // times; the loop ends two steps after the contact anyway.
+    let t_max = 20.0 * t_formula_s + 2.0 * 0.0007 / v0;
+    while t < t_max {
         dem.advance(&mut p, &[], &[], dt, 1)?;
         t += dt;
         let d = overlap(&p);

@@ -41,11 +41,90 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
     Ok(checks)
 }
 
+/// Measured errors of one Stokes-layer run (see [`measure`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StokesRun {
+    /// Max over the cells of |amplitude − exact| / U of the first harmonic of u(y).
+    pub amplitude_error: f64,
+    /// Max over the cells of |phase − exact| as a fraction of the period.
+    pub phase_error: f64,
+    /// Wall-shear phase lead over the free stream, degrees (exact 45).
+    pub wall_shear_lead_deg: f64,
+    /// Max relative divergence over the run.
+    pub max_divergence: f64,
+    /// Steps per period.
+    pub steps_per_period: usize,
+    /// Viscous number ν Δt/Δ² of the run.
+    pub viscous_number: f64,
+    /// Convective Courant number U Δt/Δ at the free-stream peak.
+    pub courant: f64,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
 fn run_one(
     per_delta: usize,
     periods: usize,
     cn_steps: Option<usize>,
 ) -> Result<Vec<Check>, CouplerError> {
+    let m = measure(per_delta, periods, cn_steps, None)?;
+    let (amp_err, phase_err, lead_deg, max_div) =
+        (m.amplitude_error, m.phase_error, m.wall_shear_lead_deg, m.max_divergence);
+    let (wall, steps, vn) = (m.wall_s, m.steps_per_period, m.viscous_number);
+    let scheme = if cn_steps.is_some() { "Crank-Nicolson" } else { "explicit" };
+    let tag = format!(
+        "delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})"
+    );
+    Ok(vec![
+        Check::within(
+            CASE,
+            format!("max amplitude error of u(y) / U, {tag}"),
+            amp_err,
+            0.0,
+            0.01,
+            "1",
+            wall,
+        ),
+        Check::within(
+            CASE,
+            format!("max phase error of u(y) as a fraction of the period, {tag}"),
+            phase_err,
+            0.0,
+            0.01,
+            "1",
+            wall,
+        ),
+        Check::within(
+            CASE,
+            format!("wall-shear phase lead over the free stream, {tag}"),
+            lead_deg,
+            45.0,
+            1.0,
+            "deg",
+            wall,
+        ),
+        Check::within(
+            CASE,
+            format!("max relative divergence, {tag}"),
+            max_div,
+            0.0,
+            1e-10,
+            "1",
+            wall,
+        ),
+    ])
+}
+
+/// Runs the layer at δ/Δ = `per_delta` for `periods` periods and analyses the last one;
+/// `cn_steps`: Crank–Nicolson viscosity at that many steps per period (else explicit, with
+/// the step from the stability limits); `cfl`: the convective limit (None: the fluid's
+/// default, 0.8).
+pub fn measure(
+    per_delta: usize,
+    periods: usize,
+    cn_steps: Option<usize>,
+    cfl: Option<f64>,
+) -> Result<StokesRun, CouplerError> {
     let t0 = Instant::now();
     let nu = 1.0e-6;
     let (u0, period) = (0.05, 5.0);
@@ -63,6 +142,7 @@ fn run_one(
         } else {
             ViscousTreatment::Explicit
         },
+        cfl: cfl.unwrap_or(FluidParams::default().cfl),
         ..FluidParams::default()
     };
     let rho = params.density_kg_m3;
@@ -129,48 +209,14 @@ fn run_one(
         }
     }
     let lead_deg = (sb * norm).atan2(sa * norm).to_degrees();
-    let wall = t0.elapsed().as_secs_f64();
-    let scheme = if cn_steps.is_some() { "Crank-Nicolson" } else { "explicit" };
-    let vn = dt * nu / (dx * dx);
-    let tag = format!(
-        "delta/dx = {per_delta}, {steps} steps/period, {scheme} viscosity (nu dt/dx^2 = {vn:.2})"
-    );
-    Ok(vec![
-        Check::within(
-            CASE,
-            format!("max amplitude error of u(y) / U, {tag}"),
-            amp_err,
-            0.0,
-            0.01,
-            "1",
-            wall,
-        ),
-        Check::within(
-            CASE,
-            format!("max phase error of u(y) as a fraction of the period, {tag}"),
-            phase_err,
-            0.0,
-            0.01,
-            "1",
-            wall,
-        ),
-        Check::within(
-            CASE,
-            format!("wall-shear phase lead over the free stream, {tag}"),
-            lead_deg,
-            45.0,
-            1.0,
-            "deg",
-            wall,
-        ),
-        Check::within(
-            CASE,
-            format!("max relative divergence, {tag}"),
-            max_div,
-            0.0,
-            1e-10,
-            "1",
-            wall,
-        ),
-    ])
+    Ok(StokesRun {
+        amplitude_error: amp_err,
+        phase_error: phase_err,
+        wall_shear_lead_deg: lead_deg,
+        max_divergence: max_div,
+        steps_per_period: steps,
+        viscous_number: dt * nu / (dx * dx),
+        courant: u0 * dt / dx,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
 }

@@ -106,7 +106,7 @@ pub struct Settling {
 }
 
 /// Runs the settling sphere at `d_over_h` cells per diameter up to `t_end_s` (None: to the
-/// end of the digitized curve).
+/// end of the digitized curve), with the fluid's default step limits.
 pub fn settle(
     case: &TenCate,
     d_over_h: f64,
@@ -114,6 +114,36 @@ pub fn settle(
     handover: Handover,
     dt_max_s: f64,
     reaction: bool,
+) -> Result<Settling, CouplerError> {
+    settle_with(case, d_over_h, t_end_s, handover, dt_max_s, reaction, StepLimits::default())
+}
+
+/// The fluid's adaptive step limits used by [`settle_with`] (the speed-against-error sweep
+/// varies them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepLimits {
+    /// Convective Courant number limit (dimensionless). Default: the fluid's default, 0.8.
+    pub cfl: f64,
+    /// Viscous number limit ν Δt/Δ² (dimensionless). Default: the fluid's default, 0.15.
+    pub viscous_number: f64,
+}
+
+impl Default for StepLimits {
+    fn default() -> Self {
+        let p = fluid::FluidParams::default();
+        Self { cfl: p.cfl, viscous_number: p.viscous_number }
+    }
+}
+
+/// [`settle`] with explicit fluid step limits.
+pub fn settle_with(
+    case: &TenCate,
+    d_over_h: f64,
+    t_end_s: Option<f64>,
+    handover: Handover,
+    dt_max_s: f64,
+    reaction: bool,
+    limits: StepLimits,
 ) -> Result<Settling, CouplerError> {
     let h = D / d_over_h;
     let cells =
@@ -131,6 +161,8 @@ pub fn settle(
             density_kg_m3: case.rho_f,
             kinematic_viscosity_m2_s: case.mu_f / case.rho_f,
             gravity_m_s2: [0.0, -9.81, 0.0],
+            cfl: limits.cfl,
+            viscous_number: limits.viscous_number,
             ..Default::default()
         },
         initial_velocity_m_s: [0.0; 3],
