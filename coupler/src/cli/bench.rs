@@ -29,6 +29,11 @@ pub struct TransportCase {
     pub median_s: f64,
     /// Median over the baseline's median.
     pub ratio: f64,
+    /// CPU time (user + system) of each repeat, s: this process and its reaped children (the
+    /// `cosim worker` processes). Unlike the wall time it hardly depends on other jobs.
+    pub cpu_s: Vec<f64>,
+    /// Median CPU time over the baseline's median CPU time.
+    pub cpu_ratio: f64,
     /// The target ratio (1.10 for process mode, 1.05 for recording).
     pub target_ratio: f64,
     /// Coupling steps per repeat.
@@ -80,6 +85,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
     let mut walls = vec![Vec::new(); cases.len()];
     let mut step_counts = vec![0; cases.len()];
     let mut recorders = vec![None; cases.len()];
+    let mut cpus = vec![Vec::new(); cases.len()];
     // Interleave the repeats so a drift in the machine's load hits every case alike.
     for r in 0..repeats.max(1) {
         for (c, (name, mode, record, _)) in cases.iter().enumerate() {
@@ -97,20 +103,24 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                 handover: crate::exchange::Handover::Overwrite,
                 write_summary: false,
             };
-            let t0 = Instant::now();
+            let (t0, cpu0) = (Instant::now(), cpu_seconds());
             let summary = crate::driver::run(&scene, &opts, &mut silent)?;
             let wall = t0.elapsed().as_secs_f64();
+            let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
             eprintln!(
-                "bench transport: {name:<14} repeat {r}: {} steps, {wall:.2} s",
-                summary.steps
+                "bench transport: {name:<14} repeat {r}: {} steps, {wall:.2} s wall, {} CPU",
+                summary.steps,
+                cpu.map_or("?".into(), |c| format!("{c:.2} s"))
             );
             walls[c].push(wall);
+            cpus[c].push(cpu.unwrap_or(f64::NAN));
             step_counts[c] = summary.steps;
             recorders[c] = summary.recorder.clone();
             let _ = std::fs::remove_dir_all(&out);
         }
     }
     let base_median = median(&walls[0]);
+    let base_cpu = median(&cpus[0]);
     let report: Vec<TransportCase> = cases
         .iter()
         .enumerate()
@@ -120,6 +130,8 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             recording: if *record { "exchange".into() } else { "off".into() },
             median_s: median(&walls[c]),
             ratio: median(&walls[c]) / base_median,
+            cpu_s: cpus[c].clone(),
+            cpu_ratio: median(&cpus[c]) / base_cpu,
             wall_s: walls[c].clone(),
             target_ratio: *target,
             steps: step_counts[c],
@@ -139,11 +151,14 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             base.scene.name,
             rayon::current_num_threads()
         );
-        println!("{:<14} {:>10} {:>8} {:>8}  repeats (s)", "case", "median s", "ratio", "target");
+        println!(
+            "{:<14} {:>10} {:>8} {:>8} {:>10}  repeats (s)",
+            "case", "median s", "ratio", "target", "CPU ratio"
+        );
         for c in &report {
             let reps: Vec<String> = c.wall_s.iter().map(|w| format!("{w:.2}")).collect();
             println!(
-                "{:<14} {:>10.3} {:>8.3} {:>8}  {}",
+                "{:<14} {:>10.3} {:>8.3} {:>8} {:>10.3}  {}",
                 c.name,
                 c.median_s,
                 c.ratio,
@@ -152,6 +167,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                 } else {
                     "-".into()
                 },
+                c.cpu_ratio,
                 reps.join(" ")
             );
             if let (Some(mb), Some(busy), Some(blocked)) =
@@ -166,6 +182,18 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
         }
     }
     Ok(Outcome::Ok)
+}
+
+/// User + system CPU time of this process and of its children that have been waited for, s
+/// (from `/proc/self/stat`, in clock ticks of 1/100 s); `None` where that file is not there.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces): state is
+    // field 3, utime/stime/cutime/cstime are fields 14–17.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: Option<Vec<f64>> = (11..15).map(|i| f.get(i)?.parse().ok()).collect();
+    Some(ticks?.iter().sum::<f64>() / 100.0)
 }
 
 fn copy_bed(from: &Path, to: &Path) -> Result<(), CouplerError> {
