@@ -79,10 +79,7 @@ fn blob_append<T: LeElement>(values: &[T], text: &mut String) -> bool {
         let mut b = b.borrow_mut();
         let Blob::Sink(sink) = &mut *b else { return false };
         let offset = sink.len();
-        sink.reserve(values.len() * T::SIZE);
-        for &v in values {
-            v.put_le(sink);
-        }
+        put_all_le(values, sink);
         text.clear();
         use std::fmt::Write as _;
         let _ = write!(text, "{BLOB_REF_PREFIX}{offset}:{}", values.len() * T::SIZE);
@@ -119,15 +116,38 @@ fn blob_read<T: LeElement>(reference: &str, out: &mut Vec<T>) -> Result<(), Stri
                 T::SIZE
             ));
         }
-        out.clear();
-        out.reserve(len / T::SIZE);
-        out.extend(blob[offset..end].chunks_exact(T::SIZE).map(T::get_le));
+        get_all_le(&blob[offset..end], out);
         Ok(())
     })
 }
 
+/// Appends the little-endian bytes of `values` to `out` (one copy on little-endian machines).
+fn put_all_le<T: LeElement>(values: &[T], out: &mut Vec<u8>) {
+    #[cfg(target_endian = "little")]
+    out.extend_from_slice(bytemuck::cast_slice(values));
+    #[cfg(not(target_endian = "little"))]
+    {
+        out.reserve(values.len() * T::SIZE);
+        for &v in values {
+            v.put_le(out);
+        }
+    }
+}
+
+/// Replaces `out` with the values of the little-endian `bytes` (a whole number of values).
+fn get_all_le<T: LeElement>(bytes: &[u8], out: &mut Vec<T>) {
+    out.clear();
+    #[cfg(target_endian = "little")]
+    {
+        out.resize(bytes.len() / T::SIZE, T::zeroed());
+        bytemuck::cast_slice_mut::<T, u8>(out).copy_from_slice(bytes);
+    }
+    #[cfg(not(target_endian = "little"))]
+    out.extend(bytes.chunks_exact(T::SIZE).map(T::get_le));
+}
+
 /// Element types that can travel in a base64 array.
-pub trait LeElement: Copy + Sized {
+pub trait LeElement: bytemuck::Pod {
     /// Size of one element in bytes.
     const SIZE: usize;
     /// Name used in schema descriptions and errors ("f64", "u32", "u64").
@@ -168,10 +188,7 @@ fn with_base64<T: LeElement, R>(values: &[T], f: impl FnOnce(&str) -> R) -> R {
             let mut bytes = bytes.borrow_mut();
             let mut text = text.borrow_mut();
             bytes.clear();
-            bytes.reserve(values.len() * T::SIZE);
-            for &v in values {
-                v.put_le(&mut bytes);
-            }
+            put_all_le(values, &mut bytes);
             text.clear();
             STANDARD.encode_string(&*bytes, &mut text);
             f(&text)
@@ -195,9 +212,7 @@ pub fn decode_base64_into<T: LeElement>(text: &str, out: &mut Vec<T>) -> Result<
                 T::SIZE
             ));
         }
-        out.clear();
-        out.reserve(bytes.len() / T::SIZE);
-        out.extend(bytes.chunks_exact(T::SIZE).map(T::get_le));
+        get_all_le(&bytes, out);
         Ok(())
     })
 }
