@@ -254,6 +254,182 @@ pub(crate) fn ball_pair(
     PairForce { f, ta: -nf * la, tb: -nf * lb }
 }
 
+/// The linear law with absolute damping and no rolling resistance (the LIGGGHTS peer law),
+/// constants read once per force pass: the ball–ball kernel [`ball_pair_kin`] needs no
+/// per-pair effective mass or radius and no branches on the law.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Linear {
+    pub k_n: f64,
+    pub k_t: f64,
+    pub c_n: f64,
+    pub c_t: f64,
+    pub mu: f64,
+}
+
+impl Linear {
+    /// The constants of `law` if it is Hooke with absolute damping and no rolling resistance.
+    pub(crate) fn of(law: &ContactLaw) -> Option<Self> {
+        match (law.normal, law.damping) {
+            (
+                crate::contact::NormalModel::Hooke { k_n_n_m, k_t_n_m },
+                crate::contact::Damping::Absolute { c_n_n_s_m, c_t_n_s_m },
+            ) if law.rolling_friction <= 0.0 => Some(Self {
+                k_n: k_n_n_m,
+                k_t: k_t_n_m,
+                c_n: c_n_n_s_m,
+                c_t: c_t_n_s_m,
+                mu: law.friction,
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Kinematics of one ball packed for the pair loop (one cache-friendly record per particle):
+/// position (m), radius (m), dashpot velocity (m/s) and spin (rad/s).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Kin {
+    pub x: [f64; 3],
+    pub r: f64,
+    pub v: [f64; 3],
+    pub w: [f64; 3],
+}
+
+/// Minimum image along the periodic axes: `half[a]` = L/2 (infinite on a non-periodic axis).
+#[inline(always)]
+fn min_image_1(d: f64, half: f64, len: f64) -> f64 {
+    if d > half {
+        d - len
+    } else if d < -half {
+        d + len
+    } else {
+        d
+    }
+}
+
+/// Ball–ball contact for a [`Linear`] law in plain `f64`, straight from two packed records;
+/// `half`/`len` give the minimum image. The same operations in the same order as
+/// `World::min_image` + [`ball_pair`] + `cundall_strack` (so the same bits), without the law's
+/// branches, the unused effective mass and radius, or nalgebra temporaries.
+#[inline(always)]
+pub(crate) fn ball_pair_kin(
+    l: &Linear,
+    a: &Kin,
+    b: &Kin,
+    half: &[f64; 3],
+    len: &[f64; 3],
+    xi: &mut Vec3,
+    dt_hist: f64,
+    num: Numerics,
+) -> PairForce {
+    let dx = min_image_1(b.x[0] - a.x[0], half[0], len[0]);
+    let dy = min_image_1(b.x[1] - a.x[1], half[1], len[1]);
+    let dz = min_image_1(b.x[2] - a.x[2], half[2], len[2]);
+    let rs = a.r + b.r;
+    let r2 = dx * dx + dy * dy + dz * dz;
+    if r2 >= rs * rs {
+        if num.dt_band > 0.0 {
+            let (dvx, dvy, dvz) = (b.v[0] - a.v[0], b.v[1] - a.v[1], b.v[2] - a.v[2]);
+            let aa = r2 - rs * rs;
+            let x2 = (dvx * dvx + dvy * dvy + dvz * dvz) * num.dt_band * num.dt_band;
+            let rest = aa - 0.25 * x2;
+            if rest <= 0.0 || rest * rest <= rs * rs * x2 {
+                let dist = r2.sqrt();
+                let (nx, ny, nz) = (dx / dist, dy / dist, dz / dist);
+                let vn = dvx * nx + dvy * ny + dvz * nz;
+                let gap = dist - rs;
+                if gap < 0.5 * vn.abs() * num.dt_band {
+                    let (phi, delta_eff) = onset_weights(-gap, vn, num.dt_band);
+                    *xi = Vec3::zeros();
+                    let s = l.k_n * delta_eff - l.c_n * vn * phi;
+                    let f = Vec3::new(nx * s, ny * s, nz * s);
+                    return PairForce { f, ta: Vec3::zeros(), tb: Vec3::zeros() };
+                }
+            }
+        }
+        *xi = Vec3::zeros();
+        return PairForce::default();
+    }
+    let dist = r2.sqrt();
+    let inv = 1.0 / dist;
+    let (nx, ny, nz) = (dx * inv, dy * inv, dz * inv);
+    let delta = rs - dist;
+    let la = a.r - 0.5 * delta;
+    let lb = b.r - 0.5 * delta;
+    let (ux, uy, uz) =
+        (b.w[0] * lb + a.w[0] * la, b.w[1] * lb + a.w[1] * la, b.w[2] * lb + a.w[2] * la);
+    let vrx = (b.v[0] - a.v[0]) - (uy * nz - uz * ny);
+    let vry = (b.v[1] - a.v[1]) - (uz * nx - ux * nz);
+    let vrz = (b.v[2] - a.v[2]) - (ux * ny - uy * nx);
+    let vn = vrx * nx + vry * ny + vrz * nz;
+    let (phi, delta_eff) =
+        if num.dt_band > 0.0 { onset_weights(delta, vn, num.dt_band) } else { (1.0, delta) };
+    let fn_mag = l.k_n * delta_eff - l.c_n * vn * phi;
+    let (vtx, vty, vtz) = (vrx - nx * vn, vry - ny * vn, vrz - nz * vn);
+    let (ox, oy, oz) = (xi.x, xi.y, xi.z);
+    let x_old2 = ox * ox + oy * oy + oz * oz;
+    let xn = ox * nx + oy * ny + oz * nz;
+    let (mut x0, mut x1, mut x2) = (ox - nx * xn, oy - ny * xn, oz - nz * xn);
+    if x_old2 > 0.0 {
+        let x_new2 = x0 * x0 + x1 * x1 + x2 * x2;
+        if x_new2 > 0.0 {
+            let s = (x_old2 / x_new2).sqrt();
+            x0 *= s;
+            x1 *= s;
+            x2 *= s;
+        }
+    }
+    x0 += vtx * dt_hist;
+    x1 += vty * dt_hist;
+    x2 += vtz * dt_hist;
+    let limit = l.mu * fn_mag.abs();
+    let (ftx, fty, ftz);
+    if num.spring_only {
+        let (mut sx, mut sy, mut sz) = (-x0 * l.k_t, -x1 * l.k_t, -x2 * l.k_t);
+        let fs2 = sx * sx + sy * sy + sz * sz;
+        if fs2 > limit * limit {
+            let s = limit / fs2.sqrt();
+            sx *= s;
+            sy *= s;
+            sz *= s;
+            x0 *= s;
+            x1 *= s;
+            x2 *= s;
+        } else {
+            sx -= vtx * l.c_t;
+            sy -= vty * l.c_t;
+            sz -= vtz * l.c_t;
+        }
+        (ftx, fty, ftz) = (sx, sy, sz);
+    } else {
+        let (mut sx, mut sy, mut sz) =
+            (-x0 * l.k_t - vtx * l.c_t, -x1 * l.k_t - vty * l.c_t, -x2 * l.k_t - vtz * l.c_t);
+        let ft2 = sx * sx + sy * sy + sz * sz;
+        if ft2 > limit * limit {
+            let s = limit / ft2.sqrt();
+            sx *= s;
+            sy *= s;
+            sz *= s;
+            if l.k_t > 0.0 {
+                x0 = -(sx + vtx * l.c_t) / l.k_t;
+                x1 = -(sy + vty * l.c_t) / l.k_t;
+                x2 = -(sz + vtz * l.c_t) / l.k_t;
+            } else {
+                (x0, x1, x2) = (0.0, 0.0, 0.0);
+            }
+        }
+        (ftx, fty, ftz) = (sx, sy, sz);
+    }
+    *xi = Vec3::new(x0, x1, x2);
+    let (fx, fy, fz) = (nx * fn_mag + ftx, ny * fn_mag + fty, nz * fn_mag + ftz);
+    let (cx, cy, cz) = (ny * fz - nz * fy, nz * fx - nx * fz, nx * fy - ny * fx);
+    PairForce {
+        f: Vec3::new(fx, fy, fz),
+        ta: Vec3::new(-cx * la, -cy * la, -cz * la),
+        tb: Vec3::new(-cx * lb, -cy * lb, -cz * lb),
+    }
+}
+
 /// Ball on a plane wall, straight from the arrays; returns (force, torque) on the ball.
 #[inline(always)]
 pub(crate) fn ball_wall(

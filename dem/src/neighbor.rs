@@ -38,12 +38,16 @@ pub struct ContactState {
     pub(crate) force: Vec<Vec3>,
     pub(crate) torque: Vec<Vec3>,
     pub(crate) forces_valid: bool,
-    /// Velocities used by the dashpots: the half-step velocity plus half a kick with the
-    /// previous acceleration (a prediction of the full-step velocity), m/s.
-    pub(crate) v_pred: Vec<Vec3>,
-    /// Angular velocities used by the dashpots and rolling resistance, rad/s.
-    pub(crate) w_pred: Vec<Vec3>,
     pub(crate) pair_out: Vec<PairForce>,
+    /// Packed position, radius, dashpot velocity and spin per particle (written by the drift,
+    /// read by the pair loop and the walls). The dashpot velocity is the half-step velocity
+    /// plus half a kick with the previous acceleration (a prediction of the full-step
+    /// velocity), m/s; the spin likewise, rad/s.
+    pub(crate) kin: Vec<crate::forces::Kin>,
+    /// Pair force (0..3) and torque (3..6) sums per particle of the one-thread force pass.
+    pub(crate) acc: Vec<[f64; 6]>,
+    /// Whether every entry of `acc` is zero (the gather clears what it reads).
+    pub(crate) acc_zero: bool,
     // Double buffers for the history merge (kept to avoid allocation).
     pub(crate) pairs_old: Vec<[u32; 2]>,
     pub(crate) first_off_old: Vec<u32>,
@@ -123,8 +127,6 @@ impl ContactState {
         perm(&mut self.force);
         perm(&mut self.torque);
         perm(&mut self.ref_pos);
-        perm(&mut self.v_pred);
-        perm(&mut self.w_pred);
         // The pair list is sorted but was built for the old positions' ordering: rebuild on
         // the next step, merging the history from the permuted list.
         self.built = false;
@@ -323,12 +325,9 @@ impl CellList {
         cs.ref_pos.extend_from_slice(&p.position_m);
         cs.force.resize(n, Vec3::zeros());
         cs.torque.resize(n, Vec3::zeros());
-        if cs.v_pred.len() != n {
-            cs.v_pred.clear();
-            cs.v_pred.extend_from_slice(&p.velocity_m_s);
-            cs.w_pred.clear();
-            cs.w_pred.extend_from_slice(&p.omega_rad_s);
-        }
+        cs.kin.resize(n, crate::forces::Kin::default());
+        cs.acc.resize(n, [0.0; 6]);
+        cs.acc_zero = false;
         cs.all_balls = p.shape.iter().all(|s| s.is_ball());
         cs.n = n;
         cs.n_walls = nw;

@@ -7,12 +7,64 @@ use crate::DemError;
 use crate::contact::{ContactLaw, StableStep};
 use crate::error::check_param;
 use crate::forces::{self, Body};
-use crate::neighbor::{CellList, check_domain};
+use crate::neighbor::{CellList, PairForce, check_domain};
 use crate::particles::{Particles, Quat, Vec3};
 use crate::world::World;
 
 /// Particles per parallel work item (fixed, so results never depend on the thread count).
 const CHUNK: usize = 512;
+
+/// Maps `$body` over the fixed chunks of the zipped slices (`slice => chunk length`) and
+/// reduces the chunk results with `$op` from `$id`: on one rayon thread as a plain loop (no
+/// job injection per call), otherwise as a rayon parallel iterator. `$op` must be associative
+/// and commutative (max, and), so both give the same result.
+macro_rules! over_chunks {
+    ($body:expr, $id:expr, $op:expr; $first:expr => $n0:expr $(, $rest:expr => $n:expr)* $(,)?) => {
+        if rayon::current_num_threads() == 1 {
+            $first
+                .chunks_mut($n0)
+                $(.zip($rest.chunks_mut($n)))*
+                .enumerate()
+                .map($body)
+                .fold($id, $op)
+        } else {
+            $first
+                .par_chunks_mut($n0)
+                $(.zip($rest.par_chunks_mut($n)))*
+                .enumerate()
+                .map($body)
+                .reduce(|| $id, $op)
+        }
+    };
+}
+
+/// Largest of two squared displacements, NaN if either is NaN.
+#[inline]
+fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+}
+
+/// A chunk of one per-particle array.
+type S<'a> = &'a mut [Vec3];
+/// A chunk of the orientations.
+type Q<'a> = &'a mut [Quat];
+/// A chunk of the packed pair-loop records.
+type K<'a> = &'a mut [forces::Kin];
+/// One chunk of the contact-free step: (chunk index, x, v, ω, q).
+type FreeChunk<'a> = (usize, (((S<'a>, S<'a>), S<'a>), Q<'a>));
+/// One chunk of the kick–drift pass: (chunk index, x, v, ω, q, kin) nested as `zip` nests
+/// them.
+type KdChunk<'a> = (usize, ((((S<'a>, S<'a>), S<'a>), Q<'a>), K<'a>));
+/// A chunk of the per-particle pair-force accumulators.
+type A<'a> = &'a mut [[f64; 6]];
+/// One chunk of the gather pass: (chunk index, force, torque, wall history, v, ω, x, q, kin,
+/// accumulator)
+/// nested as `zip` nests them.
+#[rustfmt::skip]
+type GatherChunk<'a> = (
+    usize,
+    ((((((((S<'a>, S<'a>), S<'a>), S<'a>), S<'a>), S<'a>), Q<'a>), K<'a>), A<'a>),
+);
 
 /// Solver parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -194,14 +246,15 @@ impl Dem {
             p.contacts.forces_valid = false;
         }
         if !p.contacts.forces_valid {
-            p.contacts.v_pred.clone_from(&p.velocity_m_s);
-            p.contacts.w_pred.clone_from(&p.omega_rad_s);
-            self.contact_forces(p, 0.0);
-            self.gather(p, &[], &[], 0.0, 0.0);
+            fill_kin(p);
+            let summed = self.contact_forces(p, 0.0, true);
+            self.gather(p, &[], &[], 0.0, 0.0, summed, None);
             p.contacts.forces_valid = true;
         }
+        let mut moved2 = self.kick_drift(p, ext_force_n, ext_torque_n_m, dt);
         for s in 0..n_sub {
-            self.sub_step(p, ext_force_n, ext_torque_n_m, dt, skin, s)?;
+            let last = s + 1 == n_sub;
+            moved2 = self.sub_step(p, ext_force_n, ext_torque_n_m, dt, skin, s, last, moved2)?;
         }
         let (contacts, max_overlap_ratio) = contact_stats(p);
         Ok(AdvanceReport {
@@ -213,7 +266,10 @@ impl Dem {
         })
     }
 
-    /// One velocity-Verlet sub-step: kick–drift, (rebuild), contact forces, gather–kick.
+    /// One velocity-Verlet sub-step: (rebuild), contact forces, gather–kick, and unless it is
+    /// the `last` of the call the next sub-step's kick–drift in the same pass. `moved2` is
+    /// the largest squared displacement since the last rebuild after this step's drift (NaN
+    /// if the state is non-finite); returns the next step's.
     fn sub_step(
         &mut self,
         p: &mut Particles,
@@ -222,17 +278,18 @@ impl Dem {
         dt: f64,
         skin: f64,
         s: usize,
-    ) -> Result<(), DemError> {
-        let moved2 = self.kick_drift(p, ext_f, ext_t, dt);
+        last: bool,
+        moved2: f64,
+    ) -> Result<f64, DemError> {
         if !moved2.is_finite() {
             return Err(first_non_finite(p, s));
         }
         if moved2 > 0.25 * skin * skin {
             self.cells.rebuild(p, &self.world, skin)?;
         }
-        self.contact_forces(p, dt);
-        self.gather(p, ext_f, ext_t, dt, 0.5 * dt);
-        Ok(())
+        let summed = self.contact_forces(p, dt, last);
+        let next = if last { None } else { Some(dt) };
+        Ok(self.gather(p, ext_f, ext_t, dt, 0.5 * dt, summed, next))
     }
 
     /// A velocity-Verlet sub-step without contacts: the load is constant over the step, so
@@ -250,14 +307,8 @@ impl Dem {
         let world = &self.world;
         let rotation = self.params.rotation;
         let (mass, inertia, shape) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape);
-        let ok = p
-            .position_m
-            .par_chunks_mut(CHUNK)
-            .zip(p.velocity_m_s.par_chunks_mut(CHUNK))
-            .zip(p.omega_rad_s.par_chunks_mut(CHUNK))
-            .zip(p.orientation.par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, (((xs, vs), ws), qs))| {
+        let ok = over_chunks!(
+            |(c, (((xs, vs), ws), qs)): FreeChunk| {
                 let mut ok = true;
                 for k in 0..xs.len() {
                     let i = c * CHUNK + k;
@@ -279,8 +330,14 @@ impl Dem {
                         xs[k].iter().chain(vs[k].iter()).chain(ws[k].iter()).all(|v| v.is_finite());
                 }
                 ok
-            })
-            .reduce(|| true, |a, b| a && b);
+            },
+            true,
+            |a, b| a && b;
+            p.position_m => CHUNK,
+            p.velocity_m_s => CHUNK,
+            p.omega_rad_s => CHUNK,
+            p.orientation => CHUNK,
+        );
         if ok { Ok(()) } else { Err(first_non_finite(p, s)) }
     }
 
@@ -295,16 +352,9 @@ impl Dem {
         let rotation = self.params.rotation;
         let cs = &mut p.contacts;
         let (fc, tc, refp) = (&cs.force, &cs.torque, &cs.ref_pos);
-        let (mass, inertia, shape) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape);
-        p.position_m
-            .par_chunks_mut(CHUNK)
-            .zip(p.velocity_m_s.par_chunks_mut(CHUNK))
-            .zip(p.omega_rad_s.par_chunks_mut(CHUNK))
-            .zip(p.orientation.par_chunks_mut(CHUNK))
-            .zip(cs.v_pred.par_chunks_mut(CHUNK))
-            .zip(cs.w_pred.par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, (((((xs, vs), ws), qs), vps), wps))| {
+        let (mass, inertia, shape, rad) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.radius_m);
+        over_chunks!(
+            |(c, ((((xs, vs), ws), qs), kins)): KdChunk| {
                 let mut worst = 0.0f64;
                 for k in 0..xs.len() {
                     let i = c * CHUNK + k;
@@ -325,32 +375,38 @@ impl Dem {
                     };
                     let dw = w_new - ws[k];
                     ws[k] = w_new;
-                    if predict {
-                        vps[k] = vs[k] + dv;
-                        wps[k] = w_new + dw;
-                    } else {
-                        vps[k] = vs[k];
-                        wps[k] = w_new;
-                    }
+                    let (vp, wp) = if predict { (vs[k] + dv, w_new + dw) } else { (vs[k], w_new) };
                     xs[k] += vs[k] * dt;
                     qs[k] = rotate(&qs[k], &ws[k], dt);
                     world.wrap(&mut xs[k], &ext);
+                    kins[k] = kin_of(&xs[k], rad[i], &vp, &wp);
                     let d2 = world.min_image(xs[k] - refp[i], &ext).norm_squared();
-                    let ok = d2.is_finite()
-                        && vs[k].iter().all(|v| v.is_finite())
-                        && ws[k].iter().all(|v| v.is_finite());
+                    let ok = all_finite(d2, &vs[k], &ws[k]);
                     worst = if ok { worst.max(d2) } else { f64::NAN };
                     if !ok {
                         break;
                     }
                 }
                 worst
-            })
-            .reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
+            },
+            0.0,
+            max_nan;
+            p.position_m => CHUNK,
+            p.velocity_m_s => CHUNK,
+            p.omega_rad_s => CHUNK,
+            p.orientation => CHUNK,
+            cs.kin => CHUNK,
+        )
     }
 
-    /// Pair forces over the Verlet list (one work item per fixed chunk of pairs).
-    fn contact_forces(&self, p: &mut Particles, dt_hist: f64) {
+    /// Pair forces over the Verlet list. On one rayon thread the forces are summed into the
+    /// per-particle accumulator straight away, in pair order (returns `true`); on
+    /// more threads they go to the pair buffer, one work item per fixed chunk of pairs, for
+    /// [`Dem::gather`] to sum per particle in the same order (returns `false`). Both orders
+    /// are the same, so the sums are bitwise identical for any thread count. The pair buffer
+    /// is also filled on one thread when `store_pairs` (the last sub-step of an `advance`,
+    /// for [`contact_stats`]).
+    fn contact_forces(&self, p: &mut Particles, dt_hist: f64, store_pairs: bool) -> bool {
         let ext = self.world.extent_m();
         let world = &self.world;
         let law = &self.law;
@@ -360,80 +416,132 @@ impl Dem {
         };
         let balls = p.contacts.all_balls;
         let cs = &mut p.contacts;
-        let (pos, vel, om, ori, rad, mass, shape, shapes) = (
-            &p.position_m,
-            &cs.v_pred,
-            &cs.w_pred,
-            &p.orientation,
-            &p.radius_m,
-            &p.mass_kg,
-            &p.shape,
-            &p.shapes,
-        );
+        let (pos, ori, rad, mass, shape, shapes) =
+            (&p.position_m, &p.orientation, &p.radius_m, &p.mass_kg, &p.shape, &p.shapes);
+        let linear = if balls { forces::Linear::of(law) } else { None };
+        let mut half = [f64::INFINITY; 3];
+        for a in 0..3 {
+            if world.periodic[a] {
+                half[a] = 0.5 * ext[a];
+            }
+        }
+        let len = [ext.x, ext.y, ext.z];
+        let kin = &cs.kin;
+        // Dashpot velocity and spin of particle i (as written by the drift).
+        let vel = |i: usize| Vec3::new(kin[i].v[0], kin[i].v[1], kin[i].v[2]);
+        let om = |i: usize| Vec3::new(kin[i].w[0], kin[i].w[1], kin[i].w[2]);
+        let pair = |a: usize, b: usize, xi: &mut Vec3| -> PairForce {
+            if let Some(l) = &linear {
+                return forces::ball_pair_kin(l, &kin[a], &kin[b], &half, &len, xi, dt_hist, band);
+            }
+            let d = world.min_image(pos[b] - pos[a], &ext);
+            if balls {
+                return forces::ball_pair(
+                    law,
+                    d,
+                    &vel(a),
+                    &vel(b),
+                    &om(a),
+                    &om(b),
+                    rad[a],
+                    rad[b],
+                    mass[a],
+                    mass[b],
+                    xi,
+                    dt_hist,
+                    band,
+                );
+            }
+            let body = |i: usize| Body {
+                x: pos[i],
+                v: vel(i),
+                w: om(i),
+                q: ori[i],
+                r: rad[i],
+                m: mass[i],
+                shape: if shape[i].is_ball() {
+                    None
+                } else {
+                    shapes.get(shape[i]).map(|s| &*s.geometry)
+                },
+            };
+            let (ba, bb) = (body(a), body(b));
+            if ba.shape.is_none() && bb.shape.is_none() {
+                forces::ball_ball(law, d, &ba, &bb, xi, dt_hist, band)
+            } else {
+                forces::convex_pair(law, d, &ba, &bb, xi, dt_hist, band)
+            }
+        };
+        if rayon::current_num_threads() == 1 {
+            let acc = &mut cs.acc;
+            if !cs.acc_zero {
+                acc.fill([0.0; 6]);
+            }
+            for (k, (&[a, b], xi)) in cs.pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
+                let (a, b) = (a as usize, b as usize);
+                let pf = pair(a, b, xi);
+                if store_pairs {
+                    cs.pair_out[k] = pf;
+                }
+                if !touches(&pf) {
+                    continue;
+                }
+                let s = &mut acc[a];
+                s[0] -= pf.f.x;
+                s[1] -= pf.f.y;
+                s[2] -= pf.f.z;
+                s[3] += pf.ta.x;
+                s[4] += pf.ta.y;
+                s[5] += pf.ta.z;
+                let s = &mut acc[b];
+                s[0] += pf.f.x;
+                s[1] += pf.f.y;
+                s[2] += pf.f.z;
+                s[3] += pf.tb.x;
+                s[4] += pf.tb.y;
+                s[5] += pf.tb.z;
+            }
+            cs.acc_zero = false;
+            return true;
+        }
         cs.pairs
             .par_chunks(CHUNK)
             .zip(cs.xi.par_chunks_mut(CHUNK))
             .zip(cs.pair_out.par_chunks_mut(CHUNK))
             .for_each(|((prs, xis), outs)| {
-                if balls {
-                    for k in 0..prs.len() {
-                        let [a, b] = prs[k];
-                        let (a, b) = (a as usize, b as usize);
-                        let d = world.min_image(pos[b] - pos[a], &ext);
-                        outs[k] = forces::ball_pair(
-                            law,
-                            d,
-                            &vel[a],
-                            &vel[b],
-                            &om[a],
-                            &om[b],
-                            rad[a],
-                            rad[b],
-                            mass[a],
-                            mass[b],
-                            &mut xis[k],
-                            dt_hist,
-                            band,
-                        );
-                    }
-                    return;
-                }
                 for k in 0..prs.len() {
                     let [a, b] = prs[k];
-                    let (a, b) = (a as usize, b as usize);
-                    let d = world.min_image(pos[b] - pos[a], &ext);
-                    let body = |i: usize| Body {
-                        x: pos[i],
-                        v: vel[i],
-                        w: om[i],
-                        q: ori[i],
-                        r: rad[i],
-                        m: mass[i],
-                        shape: if shape[i].is_ball() {
-                            None
-                        } else {
-                            shapes.get(shape[i]).map(|s| &*s.geometry)
-                        },
-                    };
-                    let (ba, bb) = (body(a), body(b));
-                    outs[k] = if ba.shape.is_none() && bb.shape.is_none() {
-                        forces::ball_ball(law, d, &ba, &bb, &mut xis[k], dt_hist, band)
-                    } else {
-                        forces::convex_pair(law, d, &ba, &bb, &mut xis[k], dt_hist, band)
-                    };
+                    outs[k] = pair(a as usize, b as usize, &mut xis[k]);
                 }
             });
+        false
     }
 
     /// Sums the pair forces per particle (fixed order), adds the walls, stores the contact
-    /// force and torque, and applies the closing half kick with step `h`.
-    fn gather(&self, p: &mut Particles, ext_f: &[Vec3], ext_t: &[Vec3], dt_hist: f64, h: f64) {
+    /// force and torque, and applies the closing half kick with step `h`. With `drift =
+    /// Some(dt)` it then goes on with the next sub-step's opening half kick and drift of the
+    /// same particle (one pass over the particles instead of two; per particle the same
+    /// operations as [`Dem::kick_drift`]) and returns the largest squared displacement since
+    /// the last rebuild (NaN if any state is non-finite); otherwise returns 0.
+    fn gather(
+        &self,
+        p: &mut Particles,
+        ext_f: &[Vec3],
+        ext_t: &[Vec3],
+        dt_hist: f64,
+        h: f64,
+        summed: bool,
+        drift: Option<f64>,
+    ) -> f64 {
         let g = self.world.gravity.vector();
+        let ext = self.world.extent_m();
+        let world = &self.world;
         let walls = &self.world.walls;
         let nw = walls.len();
         let nws = nw.max(1);
         let wall_law = &self.wall_law;
         let rotation = self.params.rotation;
+        let predict = self.params.second_order_damping;
         let band = forces::Numerics {
             dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
             spring_only: self.params.coulomb_spring_only,
@@ -444,46 +552,52 @@ impl Dem {
         }
         let (first_off, second_off, second_pairs, pair_out) =
             (&cs.first_off, &cs.second_off, &cs.second_pairs, &cs.pair_out);
-        let (vps, wps) = (&cs.v_pred, &cs.w_pred);
-        let (pos, ori, rad, mass, inertia, shape, shapes) = (
-            &p.position_m,
-            &p.orientation,
-            &p.radius_m,
-            &p.mass_kg,
-            &p.inertia_kg_m2,
-            &p.shape,
-            &p.shapes,
-        );
-        cs.force
-            .par_chunks_mut(CHUNK)
-            .zip(cs.torque.par_chunks_mut(CHUNK))
-            .zip(cs.wall_xi.par_chunks_mut(CHUNK * nws))
-            .zip(p.velocity_m_s.par_chunks_mut(CHUNK))
-            .zip(p.omega_rad_s.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(c, ((((fs, ts), wxs), vs), ws))| {
+        let refp = &cs.ref_pos;
+        let (rad, mass, inertia, shape, shapes) =
+            (&p.radius_m, &p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.shapes);
+        let worst = over_chunks!(
+            |(c, ((((((((fs, ts), wxs), vs), ws), xs), qs), kins), accs)): GatherChunk| {
+                let mut worst = 0.0f64;
                 for k in 0..fs.len() {
                     let i = c * CHUNK + k;
-                    let mut f = Vec3::zeros();
-                    let mut t = Vec3::zeros();
-                    for pf in &pair_out[first_off[i] as usize..first_off[i + 1] as usize] {
-                        f -= pf.f;
-                        t += pf.ta;
+                    // Pair order: pairs (j, i) with j < i come before pairs (i, j) in the list.
+                    let (mut f, mut t) = if summed {
+                        // Read and clear for the next one-thread force pass.
+                        let s = std::mem::replace(&mut accs[k], [0.0; 6]);
+                        (Vec3::new(s[0], s[1], s[2]), Vec3::new(s[3], s[4], s[5]))
+                    } else {
+                        (Vec3::zeros(), Vec3::zeros())
+                    };
+                    if !summed {
+                        for &q in &second_pairs[second_off[i] as usize..second_off[i + 1] as usize]
+                        {
+                            let pf = &pair_out[q as usize];
+                            if touches(pf) {
+                                f += pf.f;
+                                t += pf.tb;
+                            }
+                        }
+                        for pf in &pair_out[first_off[i] as usize..first_off[i + 1] as usize] {
+                            if touches(pf) {
+                                f -= pf.f;
+                                t += pf.ta;
+                            }
+                        }
                     }
-                    for &q in &second_pairs[second_off[i] as usize..second_off[i + 1] as usize] {
-                        let pf = &pair_out[q as usize];
-                        f += pf.f;
-                        t += pf.tb;
-                    }
-                    if nw > 0 && shape[i].is_ball() {
+                    let ball = shape[i].is_ball();
+                    // This step's dashpot velocities (written by the last drift).
+                    let kn = &kins[k];
+                    let vpk = Vec3::new(kn.v[0], kn.v[1], kn.v[2]);
+                    let wpk = Vec3::new(kn.w[0], kn.w[1], kn.w[2]);
+                    if nw > 0 && ball {
                         for (w, wall) in walls.iter().enumerate() {
                             let (fw, tw) = forces::ball_wall(
                                 wall_law,
                                 &wall.point_m,
                                 &wall.normal,
-                                &pos[i],
-                                &vps[i],
-                                &wps[i],
+                                &xs[k],
+                                &vpk,
+                                &wpk,
                                 rad[i],
                                 mass[i],
                                 &mut wxs[k * nws + w],
@@ -494,12 +608,12 @@ impl Dem {
                             t += tw;
                         }
                     } else if nw > 0 {
-                        let conv = if shape[i].is_ball() { None } else { shapes.get(shape[i]) };
+                        let conv = if ball { None } else { shapes.get(shape[i]) };
                         let body = Body {
-                            x: pos[i],
-                            v: vps[i],
-                            w: wps[i],
-                            q: ori[i],
+                            x: xs[k],
+                            v: vpk,
+                            w: wpk,
+                            q: qs[k],
                             r: rad[i],
                             m: mass[i],
                             shape: None,
@@ -521,29 +635,93 @@ impl Dem {
                     }
                     fs[k] = f;
                     ts[k] = t;
-                    if h > 0.0 {
-                        let mut ft = f;
-                        let mut tt = t;
-                        if !ext_f.is_empty() {
-                            ft += ext_f[i];
-                        }
-                        if !ext_t.is_empty() {
-                            tt += ext_t[i];
-                        }
-                        vs[k] += (ft * (1.0 / mass[i]) + g) * h;
-                        if rotation {
-                            ws[k] = kick_omega(
-                                &ws[k],
-                                &tt,
-                                &inertia[i],
-                                &ori[i],
-                                shape[i].is_ball(),
-                                h,
-                            );
-                        }
+                    if h <= 0.0 {
+                        continue;
+                    }
+                    let mut ft = f;
+                    let mut tt = t;
+                    if !ext_f.is_empty() {
+                        ft += ext_f[i];
+                    }
+                    if !ext_t.is_empty() {
+                        tt += ext_t[i];
+                    }
+                    let dv = (ft * (1.0 / mass[i]) + g) * h;
+                    vs[k] += dv;
+                    if rotation {
+                        ws[k] = kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h);
+                    }
+                    let Some(dt) = drift else { continue };
+                    // The next sub-step's opening half kick (the same load) and drift.
+                    vs[k] += dv;
+                    let w_new = if rotation {
+                        kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h)
+                    } else {
+                        ws[k]
+                    };
+                    let dw = w_new - ws[k];
+                    ws[k] = w_new;
+                    let (vp, wp) = if predict { (vs[k] + dv, w_new + dw) } else { (vs[k], w_new) };
+                    xs[k] += vs[k] * dt;
+                    qs[k] = rotate(&qs[k], &ws[k], dt);
+                    world.wrap(&mut xs[k], &ext);
+                    kins[k] = kin_of(&xs[k], rad[i], &vp, &wp);
+                    let d2 = world.min_image(xs[k] - refp[i], &ext).norm_squared();
+                    let ok = all_finite(d2, &vs[k], &ws[k]);
+                    worst = if ok { worst.max(d2) } else { f64::NAN };
+                    if !ok {
+                        break;
                     }
                 }
-            });
+                worst
+            },
+            0.0,
+            max_nan;
+            cs.force => CHUNK,
+            cs.torque => CHUNK,
+            cs.wall_xi => CHUNK * nws,
+            p.velocity_m_s => CHUNK,
+            p.omega_rad_s => CHUNK,
+            p.position_m => CHUNK,
+            p.orientation => CHUNK,
+            cs.kin => CHUNK,
+            cs.acc => CHUNK,
+        );
+        if summed {
+            cs.acc_zero = !worst.is_nan();
+        }
+        worst
+    }
+}
+
+/// Whether a pair force takes part in the sums: a zero force (no contact) is skipped by both
+/// the one-thread and the gathered sums (its torques are zero too), so they stay identical.
+#[inline(always)]
+fn touches(pf: &PairForce) -> bool {
+    pf.f.x != 0.0 || pf.f.y != 0.0 || pf.f.z != 0.0
+}
+
+/// Whether `d2` and every component of `v` and `w` are finite, without branches: x·0 is ±0
+/// for finite x and NaN for ±∞ or NaN, so the sum is zero exactly when all are finite.
+#[inline(always)]
+fn all_finite(d2: f64, v: &Vec3, w: &Vec3) -> bool {
+    let z = d2 * 0.0 + v.x * 0.0 + v.y * 0.0 + v.z * 0.0 + w.x * 0.0 + w.y * 0.0 + w.z * 0.0;
+    z == 0.0
+}
+
+/// The packed pair-loop record of one particle.
+#[inline(always)]
+fn kin_of(x: &Vec3, r: f64, v: &Vec3, w: &Vec3) -> forces::Kin {
+    forces::Kin { x: [x.x, x.y, x.z], r, v: [v.x, v.y, v.z], w: [w.x, w.y, w.z] }
+}
+
+/// Fills the packed pair-loop records from the current state before a first force pass (the
+/// dashpots then see the current velocities).
+fn fill_kin(p: &mut Particles) {
+    let cs = &mut p.contacts;
+    cs.kin.clear();
+    for i in 0..p.position_m.len() {
+        cs.kin.push(kin_of(&p.position_m[i], p.radius_m[i], &p.velocity_m_s[i], &p.omega_rad_s[i]));
     }
 }
 
@@ -561,12 +739,13 @@ fn kick_omega(w: &Vec3, t: &Vec3, inertia: &Vec3, q: &Quat, ball: bool, h: f64) 
     }
 }
 
-/// Orientation update q ← normalise(q + dt/2 (0, ω) q).
+/// Orientation update q ← normalise(q + dt/2 (0, ω) q) (one division: scaled by 1/|q|).
 #[inline(always)]
 fn rotate(q: &Quat, w: &Vec3, dt: f64) -> Quat {
     let wq = nalgebra::Quaternion::new(0.0, w.x, w.y, w.z);
     let qq = q.quaternion();
-    Quat::new_normalize(qq + wq * qq * (0.5 * dt))
+    let r = qq + wq * qq * (0.5 * dt);
+    Quat::new_unchecked(r * (1.0 / r.norm()))
 }
 
 fn first_non_finite(p: &Particles, s: usize) -> DemError {
