@@ -17,8 +17,8 @@ pub mod replay;
 pub mod scene;
 pub mod schema;
 pub mod substep;
-pub mod transport;
 pub mod sweep;
+pub mod transport;
 pub mod verify;
 pub mod viz;
 
