@@ -367,23 +367,15 @@ impl Dem {
                         t += ext_t[i];
                     }
                     let dv = (f * (1.0 / mass[i]) + g) * h;
-                    vs[k] += dv;
-                    let w_new = if rotation {
-                        kick_omega(&ws[k], &t, &inertia[i], &qs[k], shape[i].is_ball(), h)
-                    } else {
-                        ws[k]
-                    };
-                    let dw = w_new - ws[k];
-                    ws[k] = w_new;
-                    let (vp, wp) = if predict { (vs[k] + dv, w_new + dw) } else { (vs[k], w_new) };
-                    xs[k] += vs[k] * dt;
-                    qs[k] = rotate(&qs[k], &ws[k], dt);
-                    world.wrap(&mut xs[k], &ext);
-                    kins[k] = kin_of(&xs[k], rad[i], &vp, &wp);
-                    let d2 = world.min_image(xs[k] - refp[i], &ext).norm_squared();
-                    let ok = all_finite(d2, &vs[k], &ws[k]);
-                    worst = if ok { worst.max(d2) } else { f64::NAN };
-                    if !ok {
+                    let d2 = open_and_drift(
+                        (world, &ext),
+                        (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
+                        (dv, &t, &inertia[i], shape[i].is_ball(), rad[i], &refp[i]),
+                        (h, dt, rotation, predict),
+                    );
+                    worst = worst.max(d2);
+                    if d2.is_nan() {
+                        worst = f64::NAN;
                         break;
                     }
                 }
@@ -653,23 +645,15 @@ impl Dem {
                     }
                     let Some(dt) = drift else { continue };
                     // The next sub-step's opening half kick (the same load) and drift.
-                    vs[k] += dv;
-                    let w_new = if rotation {
-                        kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h)
-                    } else {
-                        ws[k]
-                    };
-                    let dw = w_new - ws[k];
-                    ws[k] = w_new;
-                    let (vp, wp) = if predict { (vs[k] + dv, w_new + dw) } else { (vs[k], w_new) };
-                    xs[k] += vs[k] * dt;
-                    qs[k] = rotate(&qs[k], &ws[k], dt);
-                    world.wrap(&mut xs[k], &ext);
-                    kins[k] = kin_of(&xs[k], rad[i], &vp, &wp);
-                    let d2 = world.min_image(xs[k] - refp[i], &ext).norm_squared();
-                    let ok = all_finite(d2, &vs[k], &ws[k]);
-                    worst = if ok { worst.max(d2) } else { f64::NAN };
-                    if !ok {
+                    let d2 = open_and_drift(
+                        (world, &ext),
+                        (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
+                        (dv, &tt, &inertia[i], ball, rad[i], &refp[i]),
+                        (h, dt, rotation, predict),
+                    );
+                    worst = worst.max(d2);
+                    if d2.is_nan() {
+                        worst = f64::NAN;
                         break;
                     }
                 }
@@ -707,6 +691,30 @@ fn touches(pf: &PairForce) -> bool {
 fn all_finite(d2: f64, v: &Vec3, w: &Vec3) -> bool {
     let z = d2 * 0.0 + v.x * 0.0 + v.y * 0.0 + v.z * 0.0 + w.x * 0.0 + w.y * 0.0 + w.z * 0.0;
     z == 0.0
+}
+
+/// One particle's opening half kick of a sub-step (Δv = `dv`, torque `t` over `h`) and its
+/// drift by `dt`; writes the packed record the next force pass reads (the dashpot velocities
+/// predicted half a step ahead with second-order damping). Returns the squared displacement
+/// since the last rebuild, NaN if any state is not finite.
+#[inline(always)]
+fn open_and_drift(
+    (world, ext): (&World, &Vec3),
+    (x, v, w, q, kin): (&mut Vec3, &mut Vec3, &mut Vec3, &mut Quat, &mut forces::Kin),
+    (dv, t, inertia, ball, r, refp): (Vec3, &Vec3, &Vec3, bool, f64, &Vec3),
+    (h, dt, rotation, predict): (f64, f64, bool, bool),
+) -> f64 {
+    *v += dv;
+    let w_new = if rotation { kick_omega(w, t, inertia, q, ball, h) } else { *w };
+    let dw = w_new - *w;
+    *w = w_new;
+    let (vp, wp) = if predict { (*v + dv, w_new + dw) } else { (*v, w_new) };
+    *x += *v * dt;
+    *q = rotate(q, w, dt);
+    world.wrap(x, ext);
+    *kin = kin_of(x, r, &vp, &wp);
+    let d2 = world.min_image(*x - *refp, ext).norm_squared();
+    if all_finite(d2, v, w) { d2 } else { f64::NAN }
 }
 
 /// The packed pair-loop record of one particle.
