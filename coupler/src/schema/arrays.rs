@@ -9,6 +9,7 @@
 use std::borrow::Cow;
 use std::cell::RefCell;
 use std::fmt;
+use std::io::Write as _;
 
 use base64::Engine as _;
 use base64::engine::general_purpose::STANDARD;
@@ -72,19 +73,27 @@ pub fn with_blob_source<R>(source: &mut Vec<u8>, f: impl FnOnce() -> R) -> R {
     f()
 }
 
-/// Appends `values` to the blob sink and writes the reference to them into `text`; `false`
-/// when no sink is active.
-fn blob_append<T: LeElement>(values: &[T], text: &mut String) -> bool {
-    BLOB.with(|b| {
-        let mut b = b.borrow_mut();
-        let Blob::Sink(sink) = &mut *b else { return false };
-        let offset = sink.len();
-        put_all_le(values, sink);
-        text.clear();
-        use std::fmt::Write as _;
-        let _ = write!(text, "{BLOB_REF_PREFIX}{offset}:{}", values.len() * T::SIZE);
-        true
-    })
+/// Appends `values` to the blob sink and serialises the `"bin:OFFSET:LEN"` reference to them
+/// (formatted on the stack); `Err(serializer)` back when no sink is active.
+fn serialize_into_blob<T: LeElement, S: Serializer>(
+    values: &[T],
+    serializer: S,
+) -> Result<Result<S::Ok, S::Error>, S> {
+    let at = BLOB.with(|b| match &mut *b.borrow_mut() {
+        Blob::Sink(sink) => {
+            let offset = sink.len();
+            put_all_le(values, sink);
+            Some(offset)
+        }
+        _ => None,
+    });
+    let Some(offset) = at else { return Err(serializer) };
+    // "bin:" + two u64 in decimal (at most 20 digits each) + ":" fits in 48 bytes.
+    let mut buf = [0u8; 48];
+    let mut w = &mut buf[..];
+    let _ = write!(w, "{BLOB_REF_PREFIX}{offset}:{}", values.len() * T::SIZE);
+    let n = 48 - w.len();
+    Ok(serializer.serialize_str(std::str::from_utf8(&buf[..n]).unwrap_or_default()))
 }
 
 /// Reads the values a `"bin:OFFSET:LEN"` reference (`reference` is the text after the prefix)
@@ -258,13 +267,11 @@ macro_rules! le_array {
 
         impl Serialize for $name {
             fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-                let in_blob = TEXT.with(|t| {
-                    let mut t = t.borrow_mut();
-                    blob_append(&self.0, &mut t).then(|| t.clone())
-                });
-                match in_blob {
-                    Some(reference) => serializer.serialize_str(&reference),
-                    None => with_base64(&self.0, |text| serializer.serialize_str(text)),
+                match serialize_into_blob(&self.0, serializer) {
+                    Ok(done) => done,
+                    Err(serializer) => {
+                        with_base64(&self.0, |text| serializer.serialize_str(text))
+                    }
                 }
             }
         }
