@@ -27,22 +27,39 @@
 //!    before it acts, so the particle region is rigid only at the end of the *next* step; the
 //!    overwrite makes it rigid at t^{n+1}, where eqs. 5–6 are evaluated next.
 //!
-//! Consequently the fluid acceleration Dũ/Dt of eq. 5 is measured from the (blended) start
-//! state of the fluid step, which contains no F, so the F term of (5)–(6) is zero in overwrite
-//! mode; [`hydro_loads`] keeps the general form for the source mode.
+//! **The acceleration of eqs. 5–6: from the particle's own rigid motion.** After the overwrite
+//! the particle's share of every face it covers moves rigidly, u_rig = v + ω × r, while the
+//! face as a whole carries the blend ũ = (1 − φ)ũ_f + φu_rig. The one-fluid step then gives
+//! the face a single velocity ũ*; the particle's share changed from u_rig to ũ*, so eq. 5 sums
+//! Dũ/Dt = (ũ* − u_rig)/Δt, not (ũ* − ũ)/Δt from the blended start. The two agree where φ = 1
+//! and differ in the cut cells by (1 − φ)(ũ_f − u_rig)/Δt, the slip of the fluid share. That
+//! slip is where the surface stress of a diffuse-interface body acts: measured from the blended
+//! start, the particle takes only about the share φ of each cut cell's viscous and pressure
+//! force and the fluid keeps the rest, a drag deficit independent of Δ. This is the momentum
+//! average of the rigid-body motion projection (Sharma & Patankar 2005): without contacts it
+//! sets v^{n+1} to the ρ_pφ-weighted mean of ũ*. Ten Cate's sphere at Re 4.1, peak speed over
+//! the first 1 s against the measured 0.05718 m/s (`examples/tencate_variants.rs`, 14 Dec
+//! 2026): measured from the blended start, +25.7 % at D/Δ = 6; from the rigid motion, −2.1 %,
+//! +5.8 %, +2.3 % and +1.6 % at D/Δ = 4, 6, 8 and 12.
+//! A source F^{n+1} acts inside ũ* just as the overwrite it stands for, so the same formula
+//! serves both handover modes (source: +6.3 % at D/Δ = 6). [`LoadReference::Blended`] keeps
+//! the literal form for comparison.
 //!
-//! **Momentum reaction (a correction of the literal scheme).** With the volume-weighted blend
-//! (7), the exchange gives the mixture the momentum H = Σ F^{n+1} Δ³ Δt, and physically H may
-//! only be what the walls gave the particles through contacts, J_c. The literal scheme does not
-//! charge the particle for H − J_c: in Ten Cate's settling sphere (D/Δ = 6, Re 1.5) H/Δt is a
-//! steady −5.1e-4 N, 20 % of the submerged weight, pushed into the fluid for free, and the
-//! terminal speed comes out 24 % high (0.0448 vs 0.036 m/s; 22 % at D/Δ = 8), getting worse as
-//! Δt shrinks (more blends per second). The fluid backend therefore adds −(H_p − J_c,p)/Δt to
-//! particle p's next load, with H_p this update's handover attributed to the particle
-//! ([`Exchange::handover_per_particle`]) and J_c,p = m Δu_p − F_load Δt (exact for the DEM's
-//! velocity-Verlet step with the load held fixed, as the `momentum` case checks). That halves
-//! the Ten Cate error (+12.5 % at D/Δ = 6, +11.9 % at D/Δ = 8). Torque is not corrected yet.
-//! `FluidAdapter::with_reaction(false)` gives the literal scheme.
+//! **Momentum reaction (optional, off by default).** The volume-weighted blend (7) gives the
+//! mixture the momentum H = Σ F^{n+1} Δ³ Δt, and a strictly conservative exchange would let H
+//! be only what the walls gave the particles through contacts, J_c. With the rigid reference,
+//! H − J_c is just the cut cells' mismatch Σ(ρ̄ − ρ_p)φ(u_rig − ũ*)Δ³ between the volume weight
+//! of the blend and the mass share of the load. `FluidAdapter::with_reaction(true)` charges it
+//! to the particles in their next load, −(H_p − J_c,p)/Δt, with H_p this update's handover
+//! attributed to particle p ([`Exchange::handover_per_particle`]) and J_c,p = m Δu_p −
+//! F_load Δt. It is off because it is one step late: it charges a particle for about the
+//! fluid it displaces, so light particles blow up (σ = 0.45 and 0.7 measured; without it
+//! σ = 0.02 rises stably), and it does not improve Ten Cate (+6.1 % and +2.6 % at D/Δ = 6 and
+//! 12, against +5.8 % and +1.6 % without). It was needed with the blended reference, where it
+//! halved the drag deficit (+25.7 % → +14.7 % at D/Δ = 6). A mass-weighted blend
+//! u = ũ* + (ρ_pφ/ρ̄)(u_rig − ũ*) would make H = J_c exactly; tried, it makes a light
+//! sphere's rise and its heavy mirror's sink agree to 0.9 % (3.6 % with eq. 7) but settles Ten
+//! Cate's sphere about 2 % faster (+7.5 %, +4.5 % at D/Δ = 6, 8), so eq. 7 stays as written.
 //!
 //! **Gravity.** The submerged weight (ρ_p − ρ)V g reaches the particle through the fluid term
 //! (ρ̄ − ρ)g inside Dũ/Dt; a coupled DEM must run with gravity off (`backend::dem` enforces it).
@@ -108,6 +125,26 @@ impl Handover {
     }
 }
 
+/// What the fluid acceleration of eqs. 5–6 is measured against (see the module documentation,
+/// "The acceleration of eqs. 5–6").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum LoadReference {
+    /// (ũ* − u_rig)/Δt: from the particle's own rigid motion at tⁿ (default).
+    Rigid,
+    /// (ũ* − ũⁿ)/Δt: from the blended start state of the fluid step (the literal scheme).
+    Blended,
+}
+
+impl LoadReference {
+    /// Name used in reports (`rigid`, `blended`).
+    pub fn name(self) -> &'static str {
+        match self {
+            LoadReference::Rigid => "rigid",
+            LoadReference::Blended => "blended",
+        }
+    }
+}
+
 /// Per-particle data the exchange needs, flat arrays with 3 values per particle.
 #[derive(Debug, Clone, Copy)]
 pub struct ParticleView<'a> {
@@ -169,19 +206,42 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
+/// The fluid acceleration Dũ/Dt that eqs. 5–6 sum over a particle's face locations.
+#[derive(Debug, Clone, Copy)]
+pub enum FaceAccel<'a> {
+    /// (ũ* − u_rig,p)/Δt per entry (the default; see the module documentation, "The
+    /// acceleration of eqs. 5–6"): `velocity` is the face velocity ũ* after the fluid step and
+    /// `particles` carry the kinematics at tⁿ, whose rigid motion u_rig,p = v + ω × r the blend
+    /// gave the particle's share of each face at the start of the step. Nothing to subtract in
+    /// either handover mode: a source F acted inside ũ* like the blend it stands for.
+    FromRigid {
+        /// ũ* at the faces after the fluid step, m/s.
+        velocity: [&'a [f64]; 3],
+        /// The fluid step Δt, s.
+        dt_s: f64,
+    },
+    /// A given face acceleration field (the literal scheme: Dũ/Dt from the blended start
+    /// state), with the body force F (N/m³) that acted in the step subtracted as F/ρ̄_face when
+    /// given.
+    Field {
+        /// Dũ/Dt at the faces, m/s².
+        accel: [&'a [f64]; 3],
+        /// The body force of the step, N/m³, or `None`.
+        force: Option<[&'a [f64]; 3]>,
+    },
+}
+
 /// Eqs. 5–6 without contacts: the hydrodynamic force (N) and torque about the centre (N·m) of
-/// each particle, ρ_p Σ φ Δ³ (Dũ/Dt − F/ρ̄) and ρ_p Σ φ Δ³ r × (Dũ/Dt − F/ρ̄), summed over the
-/// particle's occupied face locations (each velocity component at its own faces, r from the
-/// centre to the face by minimum image). `accel` is Dũ/Dt at the faces (m/s²); `force` is the
-/// body force F (N/m³) that acted in the fluid step, or `None` when none did (overwrite mode).
-/// Outputs are flat, 3 per particle, overwritten.
+/// each particle, ρ_p Σ φ Δ³ a and ρ_p Σ φ Δ³ r × a, summed over the particle's occupied face
+/// locations (each velocity component at its own faces, r from the centre to the face by
+/// minimum image), with a the acceleration of [`FaceAccel`] (for [`FaceAccel::Field`] with a
+/// force, Dũ/Dt − F/ρ̄). Outputs are flat, 3 per particle, overwritten.
 pub fn hydro_loads<L: FieldLayout>(
     grid: &GridSpec,
     layout: &L,
     occ: &Occupancy,
     particles: &ParticleView,
-    accel: [&[f64]; 3],
-    force: Option<[&[f64]; 3]>,
+    accel: FaceAccel,
     rho: &[f64],
     force_n: &mut [f64],
     torque_n_m: &mut [f64],
@@ -200,12 +260,19 @@ pub fn hydro_loads<L: FieldLayout>(
                 continue;
             }
             let id = layout.index(loc, idx);
-            let mut acc = accel[ax][id];
-            if let Some(f) = force {
-                acc -= f[ax][id] / face_density(grid, layout, rho, ax, idx);
-            }
-            let df = particles.density_kg_m3[p] * s.fraction[e] * vol * acc;
             let r = grid.min_image(sub(grid.position(loc, idx), particles.x(p)));
+            let acc = match accel {
+                FaceAccel::FromRigid { velocity, dt_s } => {
+                    let (v, w) = (particles.v(p), particles.w(p));
+                    let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
+                    (velocity[ax][id] - u_rigid) / dt_s
+                }
+                FaceAccel::Field { accel, force: None } => accel[ax][id],
+                FaceAccel::Field { accel, force: Some(f) } => {
+                    accel[ax][id] - f[ax][id] / face_density(grid, layout, rho, ax, idx)
+                }
+            };
+            let df = particles.density_kg_m3[p] * s.fraction[e] * vol * acc;
             force_n[3 * p + ax] += df;
             // r × (df e_ax)
             torque_n_m[3 * p + a1] += r[a2] * df;
@@ -687,7 +754,8 @@ mod tests {
             density_kg_m3: &[1200.0],
         };
         let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
-        hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
+        let acc = FaceAccel::Field { accel: [&a[0], &a[1], &a[2]], force: None };
+        hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
         let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
         for (c, acc) in [1.5, -2.0, 0.25].iter().enumerate() {
             assert!((f[c] - m * acc).abs() < 1e-7 * m, "component {c}: {} vs {}", f[c], m * acc);
@@ -697,6 +765,55 @@ mod tests {
         // D/Δ = 5).
         for c in 0..3 {
             assert!(t[c].abs() < 1e-3 * m * 2.0 * r, "torque {c}: {}", t[c]);
+        }
+    }
+
+    #[test]
+    fn from_rigid_gives_zero_for_the_rigid_motion_and_m_a_for_a_uniform_kick() {
+        // ũ* equal to the particle's own rigid motion v + ω × r (the blend's state): no load.
+        // ũ* = that motion + a Δt everywhere: the load is m a, as for a uniform acceleration.
+        let (g, l) = setup(true);
+        let x = [0.061, 0.058, 0.0603];
+        let r = 0.025;
+        let occ = occ_of(&g, x, r);
+        let (v, w) = ([0.02, -0.01, 0.03], [1.5, -0.5, 2.0]);
+        let mut u: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; l.len()]);
+        for ax in 0..3 {
+            let loc = Location::Face(ax);
+            let d = g.dims(loc);
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        let rr = g.min_image(sub(g.position(loc, [i, j, k]), x));
+                        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+                        u[ax][l.index(loc, [i, j, k])] = v[ax] + w[a1] * rr[a2] - w[a2] * rr[a1];
+                    }
+                }
+            }
+        }
+        let rho = vec![1000.0; l.len()];
+        let pv = ParticleView {
+            position_m: &x,
+            velocity_m_s: &v,
+            omega_rad_s: &w,
+            density_kg_m3: &[1200.0],
+        };
+        let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
+        let dt_s = 1e-3;
+        let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
+        hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
+        assert!(f.iter().chain(&t).all(|c| c.abs() < 1e-15), "rigid motion: {f:?} {t:?}");
+        let kick = [1.5, -2.0, 0.25];
+        for ax in 0..3 {
+            for c in u[ax].iter_mut() {
+                *c += kick[ax] * dt_s;
+            }
+        }
+        let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
+        hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
+        let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        for (c, a) in kick.iter().enumerate() {
+            assert!((f[c] - m * a).abs() < 1e-7 * m, "component {c}: {} vs {}", f[c], m * a);
         }
     }
 
@@ -734,7 +851,8 @@ mod tests {
             density_kg_m3: &[1000.0],
         };
         let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
-        hydro_loads(&g, &l, &occ, &pv, [&a[0], &a[1], &a[2]], None, &rho, &mut f, &mut t);
+        let acc = FaceAccel::Field { accel: [&a[0], &a[1], &a[2]], force: None };
+        hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
         let m = 1000.0 * 4.0 / 3.0 * std::f64::consts::PI * rad.powi(3);
         let inertia = 0.4 * m * rad * rad;
         let mut worst = 0.0f64;

@@ -5,20 +5,20 @@
 //! - σ = 1.05 sinks slowly and steadily (speed rising monotonically, below the Schiller–Naumann
 //!   terminal speed);
 //! - σ = 0.9 rises; after 0.8 s its speed is within 15 % of the Schiller–Naumann terminal speed
-//!   (unbounded sphere: 0.0290 m/s, Re 3.5) and within 2 % of the settling speed of σ = 1.1
-//!   started at the mirrored height (a terminal speed depends on |ρ_p − ρ| only). The 15 %:
-//!   at D/Δ = 6 the method settles 12–15 % too fast against Ten Cate et al. (2002) (README,
-//!   tencate cases), and the 6D-wide periodic box slows the sphere by 3–9 % (measured here:
-//!   0.02794, 0.03065, 0.0315 m/s for widths 4D, 6D, 8D at 1.2 s), so about +6 % is expected;
-//! - below σ ≈ 0.5 the explicit coupling is unstable (the added-mass instability: the momentum
-//!   reaction of the eq. 8 handover charges the particle, one step late, for about the mass of
-//!   fluid it displaces, so the per-step amplification is |1 − ρ/ρ_p|, above 1 for σ < 0.5;
-//!   measured: free rise, 0.45 and below blow up, 0.5 does not; near the lid the same at
-//!   D/Δ = 4, 6 and 8; into the lid 0.52 still blows up, 0.55 does not; without the reaction
-//!   the literal scheme rises stably at σ = 0.3 and 0.1, checked here). A scene below 0.55 is
-//!   refused up front with the limit (validate.rs, `MIN_DENSITY_RATIO`); σ = 0.45 built without
-//!   the scene check blows up and is stopped by the Δt floor with a clear error; a sphere at
-//!   the limit rises into the lid and rests there stably.
+//!   (unbounded sphere: 0.0290 m/s, Re 3.5; the 6D-wide periodic box slows a sphere by 3–9 %:
+//!   0.02794, 0.03065, 0.0315 m/s for widths 4D, 6D, 8D at 1.2 s, measured with the earlier
+//!   scheme) and within 5 % of the settling speed of σ = 1.1 started at the mirrored height (a
+//!   terminal speed depends on |ρ_p − ρ| only). The 5 %: the volume-weighted blend of eq. 7 gives
+//!   a cut face's fluid share the rigid velocity at weight φ where the particle's load counts
+//!   the mass share ρ_pφ/ρ̄, a momentum mismatch of sign ρ_p − ρ, so a light sphere rises a
+//!   little faster than its heavy mirror sinks: measured +3.6 % at D/Δ = 6 (a mass-weighted
+//!   blend, tried, gives +0.9 % but settles Ten Cate's sphere 2 % faster; see `exchange.rs`);
+//! - no density-ratio limit: with eq. 5 measured from the rigid motion (`exchange.rs`) the
+//!   particle region's inertia is carried by ρ̄ in the fluid solve, so σ = 0.3 rises into the
+//!   lid and rests there and σ = 0.1 rises stably (measured: stable down to 0.02); the
+//!   momentum-reaction variant charges the particle, one step late, for the fluid it displaces
+//!   and blows up for light spheres (σ = 0.45 and 0.7 measured), which the Δt floor stops with
+//!   a clear error.
 
 mod hard_common;
 
@@ -26,8 +26,7 @@ use coupler::backend::build::{Setup, SphereSpec, build};
 use coupler::driver::{Coupling, StepOptions};
 use coupler::exchange::Handover;
 use coupler::occupancy::OccupancyParams;
-use coupler::scene::MIN_DENSITY_RATIO;
-use hard_common::{MODES, assert_refused, box_scene, comp, run, run_both_modes, scratch, sphere};
+use hard_common::{box_scene, comp, run, run_both_modes, scratch, sphere};
 
 const D: f64 = 0.006;
 const DX: f64 = 0.001;
@@ -150,7 +149,7 @@ fn a_light_sphere_rises_at_the_drag_law_speed_and_mirrors_a_heavy_one() {
     );
     assert!(rise.iter().all(|v| *v >= 0.0), "the light sphere only rises");
     assert!((v_up / v_sn - 1.0).abs() <= 0.15, "rise {v_up} vs Schiller–Naumann {v_sn}");
-    assert!((v_up / v_down - 1.0).abs() <= 0.02, "rise {v_up} vs mirrored sink {v_down}");
+    assert!((v_up / v_down - 1.0).abs() <= 0.05, "rise {v_up} vs mirrored sink {v_down}");
     // It rises straight: lateral drift below 1 % of the rise speed.
     let last = rise_log.kinematics.last().expect("kinematics");
     let v = last.velocities_m_s.as_slice();
@@ -180,55 +179,29 @@ fn a_neutral_sphere_stays_at_rest_and_a_slightly_heavy_one_sinks_slowly() {
 }
 
 #[test]
-fn below_the_limit_a_scene_is_refused_and_an_unstable_run_is_stopped_with_an_error() {
+fn light_spheres_rise_stably_and_an_unstable_variant_is_stopped_with_an_error() {
     let dir = scratch("light");
     let cells = [24, 72, 24];
-    let limit = format!("{MIN_DENSITY_RATIO}");
-    let s = scene("light-0.45", 0.45, cells, 2.0 * D, 0.2);
-    let msg = assert_refused(
-        &dir,
-        "light-0.45",
-        &s,
-        &[
-            "particles.list[0].density_kg_m3",
-            "= 450: particle 1 is 0.450 times as dense",
-            &limit,
-            "added-mass",
-        ],
-    );
-    println!("{msg}");
-
-    // The same sphere built directly (bypassing the scene check) blows up within a few hundred
-    // steps, and the run stops with the Δt floor's error instead of running on with garbage.
+    // No density limit: σ = 0.3 is accepted, rises 5 cm into the lid and rests there, in both
+    // modes (bit-for-bit alike).
+    let s = scene("light-0.3", 0.3, cells, 2.0 * D, 0.9);
+    let (log, _) = run_both_modes(&dir, "light-0.3", &s);
+    let top = cells[1] as f64 * DX - 0.5 * D;
+    let k = log.kinematics.last().expect("kinematics");
+    let (y, v) = (comp(k.positions_m.as_slice(), 0, 1), comp(k.velocities_m_s.as_slice(), 0, 1));
+    let vmax = vy(&log).iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!("σ = 0.3: y {y:.5} (lid contact at {top:.5}), v {v:e}, max {vmax:.4}");
+    assert!((y - top).abs() < 0.05 * D, "it rests against the lid: y = {y}");
+    assert!(v.abs() < 1e-4 && vmax < 0.5, "at rest, no blow-up: v {v}, max {vmax}");
+    // Lighter still (built directly): σ = 0.1 rises stably.
+    let (c, e) = direct([24, 48, 24], 0.1, false, 0.1);
+    let v = comp(c.kinematics().velocities_m_s.as_slice(), 0, 1);
+    println!("σ = 0.1: {} steps, rising at {v:.4} m/s {e}", c.steps());
+    assert!(e.is_empty() && v > 0.0 && v < 1.0, "σ = 0.1: {e} {v}");
+    // The momentum-reaction variant (not the default) is unstable for light spheres; the run
+    // stops with the Δt floor's error instead of running on with garbage.
     let (c, e) = direct(cells, 0.45, true, 1.0);
-    println!("σ = 0.45 without the scene check: stopped at step {}: {e}", c.steps());
+    println!("σ = 0.45 with the reaction: stopped at step {}: {e}", c.steps());
     assert!(e.contains("the stable Δt fell") && e.contains("blowing up"), "{e}");
     assert!(c.t_s() < 1.0, "the run stops early");
-    // The cause is the momentum reaction: without it (the paper's literal scheme) even σ = 0.1
-    // rises stably.
-    for sg in [0.3, 0.1] {
-        let (c2, e) = direct([24, 48, 24], sg, false, 0.1);
-        let v = comp(c2.kinematics().velocities_m_s.as_slice(), 0, 1);
-        println!("σ = {sg} without the reaction: {} steps, rising at {v:.4} m/s {e}", c2.steps());
-        assert!(e.is_empty() && v > 0.0 && v < 1.0, "σ = {sg}, reaction off: {e} {v}");
-    }
-
-    // At the limit the sphere rises into the lid and rests there, in both modes.
-    let sg = MIN_DENSITY_RATIO;
-    let s = scene("at-limit", sg, cells, 2.0 * D, 0.9);
-    for mode in MODES {
-        let o = run(&dir, "at-limit", &s, mode);
-        assert_eq!(o.code, Some(0), "σ = {sg} --mode {mode}: {}", o.stderr);
-        let log = hard_common::read_log(&o.log());
-        let top = cells[1] as f64 * DX - 0.5 * D;
-        let k = log.kinematics.last().expect("kinematics");
-        let (y, v) =
-            (comp(k.positions_m.as_slice(), 0, 1), comp(k.velocities_m_s.as_slice(), 0, 1));
-        let vmax = vy(&log).iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        println!(
-            "σ = {sg} --mode {mode}: y {y:.5} (lid contact at {top:.5}), v {v:e}, max {vmax:.4}"
-        );
-        assert!((y - top).abs() < 0.05 * D, "it rests against the lid: y = {y}");
-        assert!(v.abs() < 1e-4 && vmax < 0.2, "at rest, no blow-up: v {v}, max {vmax}");
-    }
 }

@@ -1,8 +1,9 @@
 //! Ten Cate et al. (2002, Phys. Fluids 14:4012) settling sphere, Re 1.5 and Re 4.1, against
 //! the digitized experimental velocity (reference/tencate2002/). At test size (D/Δ = 6, first
-//! 1.2 s) the measured errors are +12.5 % / +15.1 % in peak speed and 16 % / 13 % RMS (Re 1.5
-//! / Re 4.1): the tolerances here (20 % / 20 %) guard that state against regressions, NOT the
-//! issue's 3 % / 5 % target, which `cosim verify tencate-re1.5` checks at D/Δ = 8, 12, 16.
+//! 1.2 s) the measured errors are +1.6 % / +6.4 % in peak speed and 8.7 % / 6.0 % RMS (Re 1.5
+//! / Re 4.1); the tolerances here (10 % peak, 12 % RMS) guard that state at a resolution below
+//! the one the 3 % / 5 % target is asked at, which `cosim verify tencate-re1.5
+//! tencate-re4.1 --size full` checks at D/Δ = 8, 12, 16.
 
 use coupler::verify::{Size, tencate};
 

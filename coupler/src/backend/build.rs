@@ -222,7 +222,7 @@ pub fn setup_from_scene(
         },
         handover,
         occupancy: OccupancyParams::default(),
-        reaction: true,
+        reaction: false,
     };
     let substeps = match (s.coupling.substep_policy, s.coupling.substep_count) {
         (crate::scene::types::SubstepPolicy::Fixed, Some(n)) => SubstepRequest::Fixed(n),

@@ -9,7 +9,8 @@ use fluid::{BoundaryKind, FaceField, FluidSolver, FluidState, ForceField};
 use super::{ExchangeReport, FluidBackend, GridDescription, ParticleProperties, check_len};
 use crate::CouplerError;
 use crate::exchange::{
-    Exchange, FieldLayout, Handover, ParticleView, hydro_loads, mixture_momentum,
+    Exchange, FaceAccel, FieldLayout, Handover, LoadReference, ParticleView, hydro_loads,
+    mixture_momentum,
 };
 use crate::occupancy::{GridSpec, Location, Occupancy, SparseFractions};
 use crate::schema::snapshot::FluidSnapshot;
@@ -44,7 +45,7 @@ pub struct FluidAdapter {
     solver: FluidSolver,
     state: FluidState,
     force: ForceField,
-    accel_wo_force: FaceField,
+    load_reference: LoadReference,
     spec: GridSpec,
     layout: PaddedLayout,
     exchange: Exchange,
@@ -90,7 +91,7 @@ impl FluidAdapter {
         let rho_f = solver.params().density_kg_m3;
         Ok(Self {
             force: FaceField::zeros(&grid),
-            accel_wo_force: FaceField::zeros(&grid),
+            load_reference: LoadReference::Rigid,
             exchange: Exchange::new(spec.clone(), rho_f, mode, layout.len()),
             spec,
             layout,
@@ -102,17 +103,26 @@ impl FluidAdapter {
             force_buf: Vec::new(),
             torque_buf: Vec::new(),
             last_dt_s: 0.0,
-            reaction: true,
+            reaction: false,
             reaction_n: Vec::new(),
             mass_kg: Vec::new(),
             v_prev: Vec::new(),
         })
     }
 
-    /// Whether the particles feel the reaction of the eq. 8 handover (default true; see
-    /// `exchange.rs`, "Momentum reaction"). `false` is the literal scheme of the paper.
+    /// Whether the particles are charged, in the next load, for the momentum the eq. 8
+    /// handover gives the mixture beyond their contact impulse (default false; see
+    /// `exchange.rs`, "Momentum reaction": with the default [`LoadReference::Rigid`] it is a
+    /// small correction that destabilises light particles).
     pub fn with_reaction(mut self, on: bool) -> Self {
         self.reaction = on;
+        self
+    }
+
+    /// What eq. 5's fluid acceleration is measured against (default [`LoadReference::Rigid`];
+    /// see `exchange.rs`, "The acceleration of eqs. 5–6").
+    pub fn with_load_reference(mut self, r: LoadReference) -> Self {
+        self.load_reference = r;
         self
     }
 
@@ -323,33 +333,35 @@ impl FluidBackend for FluidAdapter {
         let d = self.solver.step(&mut self.state, &self.force, ctl.dt_s)?;
         self.last_dt_s = ctl.dt_s;
         let t1 = Instant::now();
-        if self.exchange.mode() == Handover::Source {
-            self.solver.acceleration_without_force(
-                &self.state,
-                &self.force,
-                &mut self.accel_wo_force,
-            );
-        }
         let v = ParticleView {
             position_m: self.kin.positions_m.as_slice(),
             velocity_m_s: self.kin.velocities_m_s.as_slice(),
             omega_rad_s: self.kin.angular_velocities_rad_s.as_slice(),
             density_kg_m3: &self.density_kg_m3,
         };
-        // Overwrite mode: no F acted in the step, Dũ/Dt is the whole acceleration. Source
-        // mode: the fluid subtracts F/ρ̄_face itself (eq. 5's divisor ρ̄).
-        let (accel, force) = match self.exchange.mode() {
-            Handover::Overwrite => (self.solver.acceleration(), None),
-            Handover::Source => (&self.accel_wo_force, None),
+        let u = &self.state.velocity_m_s.c;
+        let a = &self.solver.acceleration().c;
+        let f = &self.force.c;
+        let accel = match (self.load_reference, self.exchange.mode()) {
+            (LoadReference::Rigid, _) => {
+                FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s: ctl.dt_s }
+            }
+            // Overwrite mode: no F acted in the step, Dũ/Dt is the whole acceleration.
+            (LoadReference::Blended, Handover::Overwrite) => {
+                FaceAccel::Field { accel: [&a[0], &a[1], &a[2]], force: None }
+            }
+            // Source mode: F/ρ̄_face is subtracted (eq. 5's divisor ρ̄).
+            (LoadReference::Blended, Handover::Source) => FaceAccel::Field {
+                accel: [&a[0], &a[1], &a[2]],
+                force: Some([&f[0], &f[1], &f[2]]),
+            },
         };
-        let a = &accel.c;
         hydro_loads(
             &self.spec,
             &self.layout,
             &self.occ,
             &v,
-            [&a[0], &a[1], &a[2]],
-            force,
+            accel,
             &self.state.density_kg_m3,
             &mut self.force_buf,
             &mut self.torque_buf,

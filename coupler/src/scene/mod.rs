@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 pub use derive::ShieldsDerivation;
 pub use parse::scene_schema;
 pub use types::*;
-pub use validate::{MAX_CFL, MIN_CELLS_PER_DIAMETER, MIN_DENSITY_RATIO};
+pub use validate::{MAX_CFL, MIN_CELLS_PER_DIAMETER};
 
 use crate::CouplerError;
 

@@ -19,17 +19,6 @@ pub const MIN_CELLS_PER_DIAMETER: f64 = 4.0;
 /// spheres; above this the insertion of a generated bed may never finish.
 pub const MAX_INSERTION_FRACTION: f64 = 0.30;
 
-/// Lightest particle, relative to the fluid (ρ_p/ρ), that the explicit coupling is stable
-/// for. Each step the momentum reaction of the eq. 8 handover charges a particle, one step
-/// late, for about the mass of fluid it displaces, so its velocity error is amplified by
-/// |1 − ρ/ρ_p| per step: above 1 for ρ_p/ρ < 0.5, the added-mass instability of explicit
-/// coupling. Measured with one 6 mm sphere (README "Hard cases"): free rise at D/Δ = 6, 0.45
-/// and below blow up (0.3 at Δt = 2e-3 and 5e-4 s alike), 0.5 does not; started 0.5 mm below
-/// the lid, 0.45 blows up and 0.5 does not at D/Δ = 4, 6 and 8; rising 5 cm into the lid,
-/// 0.5 and 0.52 blow up after the contact (at 0.53 s and 0.87 s) while 0.55 and 0.6 rest there
-/// stably (2.5 s).
-pub const MIN_DENSITY_RATIO: f64 = 0.55;
-
 /// Largest Courant number a scene may ask for (`coupling.cfl`): RK3 with central convection
 /// is linearly stable to √3 ≈ 1.73 (the fluid crate refuses above 1.7); 1 leaves the margin
 /// for a flow that speeds up within the step the Courant number was set from.
@@ -37,30 +26,6 @@ pub const MAX_CFL: f64 = 1.0;
 
 /// Largest number of listed problems of one kind (overlaps, particles outside).
 const MAX_LISTED: usize = 20;
-
-/// A coupled scene's particle of density `rho_p` (`what`, e.g. "particle 3") must not be
-/// lighter than [`MIN_DENSITY_RATIO`] times the fluid.
-fn density_ratio(c: &mut Checker, s: &Scene, field: &str, what: &str, rho_p: f64) {
-    let rho = s.fluid.density_kg_m3;
-    let valid = rho.is_finite() && rho > 0.0 && rho_p.is_finite() && rho_p > 0.0;
-    if !(s.physics.fluid && valid) {
-        return;
-    }
-    let sigma = rho_p / rho;
-    if sigma < MIN_DENSITY_RATIO {
-        c.err(
-            field,
-            format!(
-                "= {rho_p}: {what} is {sigma:.3} times as dense as the fluid, below the \
-                 stable limit ρ_p/ρ ≥ {MIN_DENSITY_RATIO} of the explicit coupling (the \
-                 added-mass instability: a particle lighter than half the fluid it displaces \
-                 is charged more momentum each step than it carries, and the run blows up); \
-                 use density_kg_m3 ≥ {:.1}",
-                rho * MIN_DENSITY_RATIO
-            ),
-        );
-    }
-}
 
 struct Checker {
     problems: Vec<SceneProblem>,
@@ -563,10 +528,6 @@ fn check_bed(
         if k.count == 0 {
             c.err(&format!("{f}.count"), "= 0 is out of range (≥ 1); remove the class instead");
         }
-        if ok {
-            let what = format!("class \"{}\"", k.name);
-            density_ratio(c, s, &format!("{f}.density_kg_m3"), &what, k.density_kg_m3);
-        }
         if ok && k.count > 0 {
             let sp = Sphere { diameter_m: k.diameter_m, density_kg_m3: k.density_kg_m3 };
             spheres.push((sp, k.count as u64));
@@ -658,7 +619,6 @@ fn check_list(
     let mut good: Vec<usize> = Vec::new();
     let mut by_class: BTreeMap<(u64, u64), u64> = BTreeMap::new();
     let mut outside = 0usize;
-    let mut light = 0usize;
     let b = &s.domain.boundary;
     for (i, p) in list.iter().enumerate() {
         let f = format!("particles.list[{i}]");
@@ -672,11 +632,6 @@ fn check_list(
             & c.finite3(&format!("{f}.angular_velocity_rad_s"), p.angular_velocity_rad_s);
         if !ok {
             continue;
-        }
-        light += usize::from(p.density_kg_m3 < MIN_DENSITY_RATIO * s.fluid.density_kg_m3);
-        if light <= MAX_LISTED {
-            let what = format!("particle {}", p.id);
-            density_ratio(c, s, &format!("{f}.density_kg_m3"), &what, p.density_kg_m3);
         }
         let r = p.diameter_m / 2.0;
         let mut inside = true;
@@ -964,7 +919,6 @@ fn check_file(
             }
             for ((class, r, rho), n) in by_class {
                 let (d, rho) = (2.0 * f64::from_bits(r), f64::from_bits(rho));
-                density_ratio(c, s, "particles.file", &format!("class {class}"), rho);
                 spheres.push((Sphere { diameter_m: d, density_kg_m3: rho }, n));
                 classes.push(ClassInfo {
                     name: format!("class {class}"),

@@ -3,9 +3,8 @@
 
 use super::{CaseSweep, ErrorAxis, Row, Setting};
 use crate::CouplerError;
-use crate::exchange::Handover;
 use crate::verify::Size;
-use crate::verify::tencate::{RE4_1, StepLimits, settle_with};
+use crate::verify::tencate::{RE4_1, Scheme, StepLimits, settle_with};
 
 /// One line for `cosim bench sweep --list`.
 pub const DESCRIPTION: &str = "Ten Cate Re 4.1 settling sphere: D/dx and the time-step factor (CFL) vs the peak-speed and velocity-history RMS errors against the experiment";
@@ -40,15 +39,8 @@ pub fn sweep(size: Size, report: &mut dyn FnMut(&Row)) -> Result<CaseSweep, Coup
     let mut rows = Vec::new();
     for (d_over_h, f) in ladder {
         let limits = StepLimits { cfl: 0.8 * f, viscous_number: 0.15 * f };
-        let s = settle_with(
-            &RE4_1,
-            d_over_h,
-            Some(t_end_s),
-            Handover::Overwrite,
-            DT_MAX_S * f,
-            true,
-            limits,
-        )?;
+        let s =
+            settle_with(&RE4_1, d_over_h, Some(t_end_s), DT_MAX_S * f, limits, Scheme::default())?;
         let row = Row::new(
             format!("D/Δ={d_over_h} f={f}"),
             vec![("d_over_dx", Setting::Num(d_over_h)), ("step_factor", Setting::Num(f))],
@@ -68,7 +60,7 @@ pub fn sweep(size: Size, report: &mut dyn FnMut(&Row)) -> Result<CaseSweep, Coup
     Ok(CaseSweep {
         case: "tencate-re4.1".into(),
         notes: vec![
-            "verify::tencate Re 4.1 (D = 15 mm nylon sphere in a closed 100 x 160 x 100 mm box of oil, rho_f 965, mu 0.212 Pa s), handover overwrite with reaction".into(),
+            "verify::tencate Re 4.1 (D = 15 mm nylon sphere in a closed 100 x 160 x 100 mm box of oil, rho_f 965, mu 0.212 Pa s), handover overwrite, eq. 5 measured from the rigid motion, no reaction".into(),
             format!("SHORTENED: every run simulates t = 0 .. {t_end_s} s (the verification case runs to 2.51 s, the floor): the measured speed reaches its plateau (u_max = 0.05718 m/s) by 0.7 s, so the peak and the RMS over the digitized points up to {t_end_s} s are measured; the approach to the floor is not"),
             "ladder: D/dx x step factor f; f scales the verify case's three step limits: CFL 0.8 f, viscous number 0.15 f, dt_max 5 ms f (the explicit viscous limit binds at this Re, so f is the CFL knob that acts)".into(),
             "peak_speed_rel_error: (peak - u_max)/u_max against the measured 0.05718 m/s; velocity_rms_error: RMS of (v_sim - v_exp) over u_max at the digitized points".into(),

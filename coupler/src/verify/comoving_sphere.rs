@@ -54,7 +54,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         dem: dem::DemParams::default(),
         handover: Handover::Overwrite,
         occupancy: OccupancyParams::default(),
-        reaction: true,
+        reaction: false,
     };
     let t0 = Instant::now();
     let (f, d) = build(&setup)?;

@@ -66,7 +66,7 @@ fn budget(size: Size, handover: Handover) -> Result<Budget, CouplerError> {
         dem: dem::DemParams::default(),
         handover,
         occupancy: OccupancyParams::default(),
-        reaction: true,
+        reaction: false,
     };
     let (mut fluid, mut dem) = build(&setup)?;
     let props = dem.properties();

@@ -18,7 +18,7 @@ use super::{Check, Size};
 use crate::CouplerError;
 use crate::backend::build::{Setup, SphereSpec, build};
 use crate::driver::{Coupling, StepOptions};
-use crate::exchange::Handover;
+use crate::exchange::{Handover, LoadReference};
 use crate::occupancy::OccupancyParams;
 
 const D: f64 = 0.015;
@@ -105,17 +105,43 @@ pub struct Settling {
     pub wall_s: f64,
 }
 
+/// The coupling scheme of a settling run (the variants `examples/tencate_variants.rs` compares).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scheme {
+    /// How eqs. 7–8 reach the fluid. Default overwrite.
+    pub handover: Handover,
+    /// Whether the momentum reaction is charged to the particle. Default false.
+    pub reaction: bool,
+    /// What eq. 5's acceleration is measured against. Default rigid.
+    pub load_reference: LoadReference,
+    /// Pressure solver for the variable density. Default: the fluid's (Dodd–Ferrante).
+    pub pressure: fluid::PressureSolver,
+    /// Molecular viscous term. Default: the fluid's (explicit).
+    pub viscous: fluid::ViscousTreatment,
+}
+
+impl Default for Scheme {
+    fn default() -> Self {
+        let p = fluid::FluidParams::default();
+        Self {
+            handover: Handover::Overwrite,
+            reaction: false,
+            load_reference: LoadReference::Rigid,
+            pressure: p.pressure_solver,
+            viscous: p.viscous,
+        }
+    }
+}
+
 /// Runs the settling sphere at `d_over_h` cells per diameter up to `t_end_s` (None: to the
-/// end of the digitized curve), with the fluid's default step limits.
+/// end of the digitized curve), with the default scheme and the fluid's default step limits.
 pub fn settle(
     case: &TenCate,
     d_over_h: f64,
     t_end_s: Option<f64>,
-    handover: Handover,
     dt_max_s: f64,
-    reaction: bool,
 ) -> Result<Settling, CouplerError> {
-    settle_with(case, d_over_h, t_end_s, handover, dt_max_s, reaction, StepLimits::default())
+    settle_with(case, d_over_h, t_end_s, dt_max_s, StepLimits::default(), Scheme::default())
 }
 
 /// The fluid's adaptive step limits used by [`settle_with`] (the speed-against-error sweep
@@ -135,15 +161,14 @@ impl Default for StepLimits {
     }
 }
 
-/// [`settle`] with explicit fluid step limits.
+/// [`settle`] with explicit fluid step limits and coupling scheme.
 pub fn settle_with(
     case: &TenCate,
     d_over_h: f64,
     t_end_s: Option<f64>,
-    handover: Handover,
     dt_max_s: f64,
-    reaction: bool,
     limits: StepLimits,
+    scheme: Scheme,
 ) -> Result<Settling, CouplerError> {
     let h = D / d_over_h;
     let cells =
@@ -163,6 +188,8 @@ pub fn settle_with(
             gravity_m_s2: [0.0, -9.81, 0.0],
             cfl: limits.cfl,
             viscous_number: limits.viscous_number,
+            pressure_solver: scheme.pressure,
+            viscous: scheme.viscous,
             ..Default::default()
         },
         initial_velocity_m_s: [0.0; 3],
@@ -176,12 +203,13 @@ pub fn settle_with(
         }],
         law: dem::ContactLaw::from_restitution(50.0, 0.1, 0.3, 2.0 / 7.0)?,
         dem: dem::DemParams::default(),
-        handover,
+        handover: scheme.handover,
         occupancy: OccupancyParams::default(),
-        reaction,
+        reaction: scheme.reaction,
     };
     let t0 = Instant::now();
     let (f, d) = build(&setup)?;
+    let f = f.with_load_reference(scheme.load_reference);
     let mut c = Coupling::start(f, d, StepOptions { dt_max_s, ..Default::default() }, None)?;
     let mut history = Vec::new();
     while c.t_s() < t_end * (1.0 - 1e-12) {
@@ -229,13 +257,13 @@ fn checks(case: &TenCate, size: Size) -> Result<Vec<Check>, CouplerError> {
     };
     let mut out = Vec::new();
     for &r in resolutions {
-        let s = settle(case, r, t_end, Handover::Overwrite, 5e-3, true)?;
+        let s = settle(case, r, t_end, 5e-3)?;
         let (peak_tol, rms_tol) = match size {
-            // D/Δ = 6 over the first 1.2 s: measured +12.5 % peak / 16 % RMS (Re 1.5) and
-            // +15.1 % / 13 % (Re 4.1) — the method's present accuracy, NOT the 3 % / 5 % the
-            // issue asks for (see the exchange module notes); the test guards against
-            // regressions from there.
-            Size::Test => (0.20, 0.20),
+            // D/Δ = 6 over the first 1.2 s: measured +1.6 % peak / 8.7 % RMS (Re 1.5) and
+            // +6.4 % / 6.0 % (Re 4.1), eq. 5 from the rigid motion (+12.5 % / 16 % and
+            // +15.1 % / 13 % with the former blended reference and reaction). D/Δ = 6 is below
+            // the resolution the issue's 3 % / 5 % is asked at; the bounds guard that state.
+            Size::Test => (0.10, 0.12),
             Size::Full => (0.03, 0.05),
         };
         let box_text = format!("{}×{}×{} cells", s.cells[0], s.cells[1], s.cells[2]);

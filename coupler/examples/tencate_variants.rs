@@ -1,0 +1,67 @@
+//! Ten Cate's settling sphere (Re 1.5 or 4.1) with the coupling scheme varied: the evidence
+//! behind the choices of `coupler/src/exchange.rs` ("The acceleration of eqs. 5–6", "Momentum
+//! reaction").
+//!
+//! `cargo run --release -p coupler --example tencate_variants -- [KEY=VALUE...]` with
+//! `re=4.1|1.5` (4.1), `dh=` cells per diameter (6), `t=` end time in s (1.0),
+//! `ref=rigid|blended` (rigid), `reaction=0|1` (0), `handover=overwrite|source` (overwrite),
+//! `pressure=df|pcg` (df), `viscous=explicit|cn` (explicit), `dt_max=` s (5e-3). Prints the
+//! speed every 0.1 s of the history and the peak against the measured u_max.
+
+use coupler::exchange::{Handover, LoadReference};
+use coupler::verify::tencate::{RE1_5, RE4_1, Scheme, StepLimits, settle_with};
+
+fn main() -> Result<(), String> {
+    let mut case = RE4_1;
+    let (mut dh, mut t_end, mut dt_max) = (6.0, 1.0, 5e-3);
+    let mut scheme = Scheme::default();
+    for arg in std::env::args().skip(1) {
+        let (k, v) = arg.split_once('=').ok_or(format!("{arg}: expected KEY=VALUE"))?;
+        let num = || v.parse::<f64>().map_err(|e| format!("{k}={v}: {e}"));
+        match (k, v) {
+            ("re", "4.1") => case = RE4_1,
+            ("re", "1.5") => case = RE1_5,
+            ("dh", _) => dh = num()?,
+            ("t", _) => t_end = num()?,
+            ("dt_max", _) => dt_max = num()?,
+            ("ref", "rigid") => scheme.load_reference = LoadReference::Rigid,
+            ("ref", "blended") => scheme.load_reference = LoadReference::Blended,
+            ("reaction", "0" | "1") => scheme.reaction = v == "1",
+            ("handover", _) => {
+                scheme.handover = Handover::from_name(v).ok_or(format!("handover={v}?"))?
+            }
+            ("pressure", "df") => scheme.pressure = fluid::PressureSolver::DoddFerrante,
+            ("pressure", "pcg") => {
+                scheme.pressure =
+                    fluid::PressureSolver::Pcg { tolerance: 1e-10, max_iterations: 200 }
+            }
+            ("viscous", "explicit") => scheme.viscous = fluid::ViscousTreatment::Explicit,
+            ("viscous", "cn") => scheme.viscous = fluid::ViscousTreatment::CrankNicolson,
+            _ => return Err(format!("{arg}: unknown key or value (see the file header)")),
+        }
+    }
+    let s = settle_with(&case, dh, Some(t_end), dt_max, StepLimits::default(), scheme)
+        .map_err(|e| e.to_string())?;
+    let mut next = 0.1;
+    for &(t, v) in &s.history {
+        if t >= next - 1e-12 {
+            print!("t={t:.2} v={:.5} ", -v);
+            next += 0.1;
+        }
+    }
+    println!();
+    println!(
+        "{} D/Δ={dh} ref={} reaction={} handover={} steps={} wall={:.1}s peak={:.5} m/s \
+         error={:+.2} % rms={:.2} %",
+        case.name,
+        scheme.load_reference.name(),
+        scheme.reaction,
+        scheme.handover.name(),
+        s.steps,
+        s.wall_s,
+        s.peak_m_s,
+        100.0 * s.peak_error,
+        100.0 * s.rms_error
+    );
+    Ok(())
+}
