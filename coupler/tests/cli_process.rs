@@ -89,7 +89,7 @@ velocity_m_s = [0.0, -0.05, 0.0]
 id = 5
 diameter_m = 0.008
 density_kg_m3 = 2500.0
-position_m = [0.0182, 0.0042, 0.016]
+position_m = [0.01805, 0.0042, 0.016]
 velocity_m_s = [-0.04, -0.05, 0.0]
 
 [dem]
