@@ -739,6 +739,35 @@ mod tests {
         o
     }
 
+    /// A face field of value `f(ax, r)` at every face of axis `ax`, r from `x` by minimum image.
+    fn face_field(
+        g: &GridSpec,
+        l: &DenseLayout,
+        x: [f64; 3],
+        f: impl Fn(usize, [f64; 3]) -> f64,
+    ) -> [Vec<f64>; 3] {
+        std::array::from_fn(|ax| {
+            let loc = Location::Face(ax);
+            let d = g.dims(loc);
+            let mut out = vec![0.0; l.len()];
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        let r = g.min_image(sub(g.position(loc, [i, j, k]), x));
+                        out[l.index(loc, [i, j, k])] = f(ax, r);
+                    }
+                }
+            }
+            out
+        })
+    }
+
+    /// ω × r, component `ax`.
+    fn cross_component(w: [f64; 3], r: [f64; 3], ax: usize) -> f64 {
+        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+        w[a1] * r[a2] - w[a2] * r[a1]
+    }
+
     #[test]
     fn uniform_acceleration_gives_mass_times_acceleration_and_no_torque() {
         let (g, l) = setup(true);
@@ -777,20 +806,7 @@ mod tests {
         let r = 0.025;
         let occ = occ_of(&g, x, r);
         let (v, w) = ([0.02, -0.01, 0.03], [1.5, -0.5, 2.0]);
-        let mut u: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; l.len()]);
-        for ax in 0..3 {
-            let loc = Location::Face(ax);
-            let d = g.dims(loc);
-            for k in 0..d[2] {
-                for j in 0..d[1] {
-                    for i in 0..d[0] {
-                        let rr = g.min_image(sub(g.position(loc, [i, j, k]), x));
-                        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
-                        u[ax][l.index(loc, [i, j, k])] = v[ax] + w[a1] * rr[a2] - w[a2] * rr[a1];
-                    }
-                }
-            }
-        }
+        let mut u = face_field(&g, &l, x, |ax, r| v[ax] + cross_component(w, r, ax));
         let rho = vec![1000.0; l.len()];
         let pv = ParticleView {
             position_m: &x,
@@ -825,24 +841,7 @@ mod tests {
         let rad = 0.03;
         let occ = occ_of(&g, x, rad);
         let alpha = [0.3, -0.7, 1.1];
-        let mut a = [vec![0.0; l.len()], vec![0.0; l.len()], vec![0.0; l.len()]];
-        for ax in 0..3 {
-            let loc = Location::Face(ax);
-            let d = g.dims(loc);
-            for k in 0..d[2] {
-                for j in 0..d[1] {
-                    for i in 0..d[0] {
-                        let r = g.min_image(sub(g.position(loc, [i, j, k]), x));
-                        let c = [
-                            alpha[1] * r[2] - alpha[2] * r[1],
-                            alpha[2] * r[0] - alpha[0] * r[2],
-                            alpha[0] * r[1] - alpha[1] * r[0],
-                        ];
-                        a[ax][l.index(loc, [i, j, k])] = c[ax];
-                    }
-                }
-            }
-        }
+        let a = face_field(&g, &l, x, |ax, r| cross_component(alpha, r, ax));
         let rho = vec![1000.0; l.len()];
         let pv = ParticleView {
             position_m: &x,
