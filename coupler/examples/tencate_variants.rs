@@ -5,8 +5,10 @@
 //! `cargo run --release -p coupler --example tencate_variants -- [KEY=VALUE...]` with
 //! `re=4.1|1.5` (4.1), `dh=` cells per diameter (6), `t=` end time in s (1.0),
 //! `ref=rigid|blended` (rigid), `reaction=0|1` (0), `handover=overwrite|source` (overwrite),
-//! `pressure=df|pcg` (df), `viscous=explicit|cn` (explicit), `dt_max=` s (5e-3). Prints the
-//! speed every 0.1 s of the history and the peak against the measured u_max.
+//! `pressure=df|pcg` (df), `viscous=explicit|cn` (explicit), `dt_max=` s (5e-3), `shifts=1`
+//! (also print, at each digitized gap, how far the simulated fall is ahead of the measured one,
+//! from the velocity history integrated from the release height). Prints the speed every 0.1 s
+//! of the history and the peak against the measured u_max.
 
 use coupler::exchange::{Handover, LoadReference};
 use coupler::verify::tencate::{RE1_5, RE4_1, Scheme, StepLimits, settle_with};
@@ -15,6 +17,7 @@ fn main() -> Result<(), String> {
     let mut case = RE4_1;
     let (mut dh, mut t_end, mut dt_max) = (6.0, 1.0, 5e-3);
     let mut scheme = Scheme::default();
+    let mut shifts = false;
     for arg in std::env::args().skip(1) {
         let (k, v) = arg.split_once('=').ok_or(format!("{arg}: expected KEY=VALUE"))?;
         let num = || v.parse::<f64>().map_err(|e| format!("{k}={v}: {e}"));
@@ -24,6 +27,7 @@ fn main() -> Result<(), String> {
             ("dh", _) => dh = num()?,
             ("t", _) => t_end = num()?,
             ("dt_max", _) => dt_max = num()?,
+            ("shifts", "1") => shifts = true,
             ("ref", "rigid") => scheme.load_reference = LoadReference::Rigid,
             ("ref", "blended") => scheme.load_reference = LoadReference::Blended,
             ("reaction", "0" | "1") => scheme.reaction = v == "1",
@@ -50,6 +54,34 @@ fn main() -> Result<(), String> {
         }
     }
     println!();
+    if shifts {
+        // Time lead of the simulated fall over the measured one at each digitized gap.
+        let gap_csv = if case.name == RE1_5.name {
+            include_str!("../../reference/tencate2002/gap_over_D_Re1_5.csv")
+        } else {
+            include_str!("../../reference/tencate2002/gap_over_D_Re4_1.csv")
+        };
+        let (mut y, mut t_prev) = (0.1275, 0.0);
+        let mut sim: Vec<(f64, f64)> = Vec::new();
+        for &(t, v) in &s.history {
+            y += v * (t - t_prev);
+            t_prev = t;
+            sim.push((t, (y - 0.0075) / 0.015));
+        }
+        for line in gap_csv.lines() {
+            let mut it = line.split(',').map(|x| x.trim().parse::<f64>());
+            if let (Some(Ok(te)), Some(Ok(ge))) = (it.next(), it.next())
+                && let Some(k) = sim.iter().position(|p| p.1 <= ge)
+            {
+                print!(
+                    "gap {ge:.2}: t_exp {te:.3} t_sim {:.3} ({:+.3}); ",
+                    sim[k].0,
+                    sim[k].0 - te
+                );
+            }
+        }
+        println!();
+    }
     println!(
         "{} D/Δ={dh} ref={} reaction={} handover={} steps={} wall={:.1}s peak={:.5} m/s \
          error={:+.2} % rms={:.2} %",
