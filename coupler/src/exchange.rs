@@ -35,14 +35,16 @@
 //! and differ in the cut cells by (1 − φ)(ũ_f − u_rig)/Δt, the slip of the fluid share. That
 //! slip is where the surface stress of a diffuse-interface body acts: measured from the blended
 //! start, the particle takes only about the share φ of each cut cell's viscous and pressure
-//! force and the fluid keeps the rest, a drag deficit independent of Δ. This is the momentum
+//! force and the fluid keeps the rest, a drag deficit that barely changes with Δ (with the
+//! reaction below: +12.6 % to +12.3 % from D/Δ = 4 to 16, `cosim bench sweep`, 13 Dec). This is the momentum
 //! average of the rigid-body motion projection (Sharma & Patankar 2005): without contacts it
 //! sets v^{n+1} to the ρ_pφ-weighted mean of ũ*. Ten Cate's sphere at Re 4.1, peak speed over
 //! the first 1 s against the measured 0.05718 m/s (`examples/tencate_variants.rs`, 14 Dec
 //! 2026): measured from the blended start, +25.7 % at D/Δ = 6; from the rigid motion, −2.1 %,
 //! +5.8 %, +2.3 % and +1.6 % at D/Δ = 4, 6, 8 and 12.
-//! A source F^{n+1} acts inside ũ* just as the overwrite it stands for, so the same formula
-//! serves both handover modes (source: +6.3 % at D/Δ = 6). [`LoadReference::Blended`] keeps
+//! A source F^{n+1} acts inside ũ* as the overwrite it stands for, so the same formula serves
+//! both handover modes (source: +6.3 % at D/Δ = 6); exactly so only while Δt is unchanged,
+//! since F was sized for the previous step (see [`FaceAccel::FromRigid`]). [`LoadReference::Blended`] keeps
 //! the literal form for comparison.
 //!
 //! **Momentum reaction (optional, off by default).** The volume-weighted blend (7) gives the
@@ -131,7 +133,8 @@ impl Handover {
 pub enum LoadReference {
     /// (ũ* − u_rig)/Δt: from the particle's own rigid motion at tⁿ (default).
     Rigid,
-    /// (ũ* − ũⁿ)/Δt: from the blended start state of the fluid step (the literal scheme).
+    /// The literal scheme: (ũ* − ũⁿ)/Δt from the start state of the fluid step (blended, in
+    /// overwrite mode), minus F/ρ̄ in source mode.
     Blended,
 }
 
@@ -211,9 +214,11 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 pub enum FaceAccel<'a> {
     /// (ũ* − u_rig,p)/Δt per entry (the default; see the module documentation, "The
     /// acceleration of eqs. 5–6"): `velocity` is the face velocity ũ* after the fluid step and
-    /// `particles` carry the kinematics at tⁿ, whose rigid motion u_rig,p = v + ω × r the blend
-    /// gave the particle's share of each face at the start of the step. Nothing to subtract in
-    /// either handover mode: a source F acted inside ũ* like the blend it stands for.
+    /// the `particles` given to [`hydro_loads`] carry the kinematics at tⁿ, whose rigid motion
+    /// u_rig,p = v + ω × r the blend gave the particle's share of each face at the start of the
+    /// step. Nothing is subtracted: in source mode F acted inside ũ* like the blend it stands
+    /// for, exactly so only while Δt is unchanged (F was sized for the previous Δt, so a step
+    /// of another length carries (Δtⁿ⁺¹/Δtⁿ − 1)F/ρ̄ into the load).
     FromRigid {
         /// ũ* at the faces after the fluid step, m/s.
         velocity: [&'a [f64]; 3],
@@ -818,7 +823,11 @@ mod tests {
         let dt_s = 1e-3;
         let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
         hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
-        assert!(f.iter().chain(&t).all(|c| c.abs() < 1e-15), "rigid motion: {f:?} {t:?}");
+        // Round-off only: each entry's (ũ* − u_rig) is a few ulps of |u| ≈ 0.1 m/s.
+        let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        let scale = m * 0.1 / dt_s;
+        assert!(f.iter().all(|c| c.abs() < 1e-12 * scale), "rigid motion, force: {f:?}");
+        assert!(t.iter().all(|c| c.abs() < 1e-12 * scale * r), "rigid motion, torque: {t:?}");
         let kick = [1.5, -2.0, 0.25];
         for ax in 0..3 {
             for c in u[ax].iter_mut() {
@@ -827,9 +836,12 @@ mod tests {
         }
         let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
         hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
-        let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
         for (c, a) in kick.iter().enumerate() {
             assert!((f[c] - m * a).abs() < 1e-7 * m, "component {c}: {} vs {}", f[c], m * a);
+        }
+        // As for the uniform field above: the torque vanishes to O(Δ²) only.
+        for c in 0..3 {
+            assert!(t[c].abs() < 1e-3 * m * 2.0 * r * 2.0, "torque {c}: {}", t[c]);
         }
     }
 

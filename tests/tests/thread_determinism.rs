@@ -39,7 +39,7 @@ fn setup() -> Setup {
         dem: dem::DemParams::default(),
         handover: Handover::Overwrite,
         occupancy: OccupancyParams::default(),
-        reaction: false,
+        reaction: true,
     }
 }
 

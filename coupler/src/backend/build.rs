@@ -55,7 +55,8 @@ pub struct Setup {
     pub handover: Handover,
     /// Occupancy parameters.
     pub occupancy: OccupancyParams,
-    /// Whether particles feel the reaction of the eq. 8 handover (default scheme: true).
+    /// Whether particles are charged the momentum reaction of the eq. 8 handover (the default
+    /// scheme: false; see `exchange.rs`, "Momentum reaction").
     pub reaction: bool,
 }
 

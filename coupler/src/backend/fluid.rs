@@ -1,5 +1,6 @@
-//! Adapter of the `fluid` crate to [`FluidBackend`]: runs the LES step, evaluates eqs. 5–6 on
-//! its acceleration field, and applies eqs. 4, 7, 8 to its state through [`Exchange`].
+//! Adapter of the `fluid` crate to [`FluidBackend`]: runs the LES step, evaluates eqs. 5–6 from
+//! its post-step velocity against each particle's rigid motion, and applies eqs. 4, 7, 8 to its
+//! state through [`Exchange`].
 
 use std::collections::BTreeMap;
 use std::time::Instant;

@@ -5,11 +5,11 @@
 //! Reference: exact — a uniform field is divergence-free, carries no pressure gradient and no
 //! shear, so Dũ/Dt = 0, eqs. 5–6 give no load and eq. 7 blends U with U. The sphere is twice
 //! as dense as the fluid (variable-density projection active) and gravity is off. What breaks
-//! it: loads from non-zero convective or pressure residuals, r or ω×r wrong in the blend, or
-//! the periodic wrap of the occupancy. Tolerance: the sphere volume Σ φ Δ³ is exact only to
-//! the quadrature of the cut cells (≈1e-7 relative), so the mixture mass Σ ρ̄ changes by that
-//! much as the sphere crosses cells and the handover reaction hands the particle the matching
-//! momentum (measured 5.7e-9 relative after 200 steps at D/Δ = 6).
+//! it: loads from non-zero convective or pressure residuals, r or ω×r wrong in the blend or in
+//! eq. 5's rigid reference, or the periodic wrap of the occupancy. Tolerance 1e-7: measured 0
+//! exactly after 200 steps at D/Δ = 6 with eq. 5 measured from the rigid motion (ũ* = U = u_rig
+//! at every face); 5.7e-9 with the former blended reference and momentum reaction, which
+//! handed the particle the momentum of the round-off changes of Σ ρ̄ as it crossed cells.
 
 use std::time::Instant;
 

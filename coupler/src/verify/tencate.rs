@@ -170,6 +170,12 @@ pub fn settle_with(
     limits: StepLimits,
     scheme: Scheme,
 ) -> Result<Settling, CouplerError> {
+    if !(1.0..=64.0).contains(&d_over_h) {
+        return Err(CouplerError::InvalidInput {
+            what: "cells per diameter D/Δ".into(),
+            detail: format!("{d_over_h} must be a finite number in [1, 64]"),
+        });
+    }
     let h = D / d_over_h;
     let cells =
         [(0.100 / h).round() as usize, (0.160 / h).round() as usize, (0.100 / h).round() as usize];
