@@ -5,10 +5,16 @@
 //! over a step's four hops (DEM → coupler → fluid, twice encoded and twice decoded) is the
 //! floor of process mode's overhead against thread mode.
 //!
+//! It also reports what the recorder pays per step for the same occupancy in the log (JSON, then
+//! a zstd level-1 chunk, as `record::LogWriter` writes it), in the run-length form the schema
+//! uses and, for comparison in the same run, in the explicit form of one particle and one cell
+//! index per entry that schema 0.1 used.
+//!
 //! Run: `cargo bench -p coupler --bench wire` (timings are for this machine only).
 
 mod common;
 
+use std::io::Cursor;
 use std::time::Instant;
 
 use coupler::occupancy::{self, Body, Occupancy, OccupancyParams, OccupancyScratch};
@@ -47,9 +53,24 @@ fn main() -> anyhow::Result<()> {
         angular_velocities_rad_s: vec![0.2; 3 * n].into(),
         orientations: vec![0.5; 4 * n].into(),
     };
+    log_cost(&msg)?;
     let frame = Frame::Exchange { kinematics: kin, occupancy: msg };
     let entries: usize = occ.at.iter().map(|s| s.len()).sum();
-    println!("wire: exchange frame of {n} grains, {entries} occupancy entries");
+    let runs: usize = occ
+        .at
+        .iter()
+        .map(|s| {
+            (0..s.particle.len())
+                .filter(|&e| {
+                    e == 0 || s.particle[e] != s.particle[e - 1] || s.cell[e] != s.cell[e - 1] + 1
+                })
+                .count()
+        })
+        .sum();
+    println!(
+        "wire: exchange frame of {n} grains, {entries} occupancy entries in {runs} runs ({:.2} entries per run)",
+        entries as f64 / runs as f64
+    );
     let mut writer = wire::FrameWriter::default();
     for bulk in [wire::Bulk::Base64, wire::Bulk::Binary] {
         let mut buf = Vec::with_capacity(8 << 20);
@@ -76,4 +97,93 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// One occupancy list in the explicit form of schema 0.1 (particle and cell index per entry).
+#[derive(serde::Serialize)]
+struct Explicit<'a> {
+    dims: [u32; 3],
+    particle: &'a coupler::schema::U32Array,
+    cell: &'a coupler::schema::U32Array,
+    fraction: &'a coupler::schema::F64Array,
+}
+
+/// The occupancy message in the explicit form of schema 0.1.
+#[derive(serde::Serialize)]
+struct ExplicitOccupancy<'a> {
+    step: u64,
+    centre: Explicit<'a>,
+    face_x: Explicit<'a>,
+    face_y: Explicit<'a>,
+    face_z: Explicit<'a>,
+}
+
+/// Prints bytes and ms per step of the occupancy message in the log: JSON encoding, then the
+/// message written into a zstd level-1 MCAP chunk in memory, for both forms.
+fn log_cost(msg: &coupler::schema::Occupancy) -> anyhow::Result<()> {
+    fn explicit(s: &coupler::schema::SparseFractions) -> Explicit<'_> {
+        Explicit { dims: s.dims, particle: &s.particle, cell: &s.cell, fraction: &s.fraction }
+    }
+    let old = ExplicitOccupancy {
+        step: msg.step,
+        centre: explicit(&msg.centre),
+        face_x: explicit(&msg.face_x),
+        face_y: explicit(&msg.face_y),
+        face_z: explicit(&msg.face_z),
+    };
+    let forms: [(&str, &dyn erased::Encode); 2] = [("runs", msg), ("explicit (0.1)", &old)];
+    for (name, form) in forms {
+        let mut json = Vec::with_capacity(4 << 20);
+        let enc = time_ms(20, || {
+            json.clear();
+            form.encode(&mut json);
+        });
+        for level in [1, -1, -3, -5] {
+            let mut compressed = 0usize;
+            let zstd = time_ms(10, || compressed = zstd_chunk(&json, level));
+            println!(
+                "log:  {name:<14} JSON {:.2} MB (encode {enc:.2} ms), zstd level {level} chunk {:.2} MB ({zstd:.2} ms); recorder ≈ {:.1} ms per step",
+                json.len() as f64 / 1e6,
+                compressed as f64 / 1e6,
+                enc + zstd
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Size of an in-memory MCAP file holding `json` as one message in a zstd level-1 chunk.
+fn zstd_chunk(json: &[u8], level: i32) -> usize {
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(level as u32)
+        .compression_threads(0)
+        .chunk_size(Some(4 << 20))
+        .disable_seeking(true)
+        .create(Cursor::new(Vec::with_capacity(4 << 20)))
+        .expect("in-memory MCAP");
+    let schema = w.add_schema("occupancy", "jsonschema", b"{}").expect("schema");
+    let channel =
+        w.add_channel(schema, "/dem/occupancy", "json", &Default::default()).expect("channel");
+    let header = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence: 0,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&header, json).expect("message");
+    w.finish().expect("finish");
+    w.into_inner().into_inner().len()
+}
+
+mod erased {
+    /// JSON encoding behind a trait object, so both forms run through one timing loop.
+    pub trait Encode {
+        fn encode(&self, out: &mut Vec<u8>);
+    }
+    impl<T: serde::Serialize> Encode for T {
+        fn encode(&self, out: &mut Vec<u8>) {
+            serde_json::to_writer(out, self).expect("JSON to memory");
+        }
+    }
 }

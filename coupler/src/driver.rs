@@ -225,7 +225,11 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         let control = StepControl { step: self.step, t_s: self.t_s, dt_s, n_sub };
         let t0 = Instant::now();
         // 1–2. Fluid: advance with ρ̄ⁿ, Dũ/Dt, loads by eqs. 5–6.
-        let (loads, fluid) = self.fluid.advance(&control)?;
+        let (loads, fluid) = {
+            // The fluid advance keeps both cores busy: the recorder waits for it to end.
+            let _busy = self.recorder.as_ref().map(|r| r.busy());
+            self.fluid.advance(&control)?
+        };
         checks::loads(control.step, &loads)?;
         let t1 = Instant::now();
         // 3–4. DEM: n_sub sub-steps with the loads held fixed, then kinematics and occupancy.

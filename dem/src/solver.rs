@@ -15,12 +15,14 @@ use crate::world::World;
 const CHUNK: usize = 512;
 
 /// Maps `$body` over the fixed chunks of the zipped slices (`slice => chunk length`) and
-/// reduces the chunk results with `$op` from `$id`: on one rayon thread as a plain loop (no
-/// job injection per call), otherwise as a rayon parallel iterator. `$op` must be associative
-/// and commutative (max, and), so both give the same result.
+/// reduces the chunk results with `$op` from `$id`: as a plain loop on one rayon thread or when
+/// there is only one chunk (no job injection per call: from a thread outside the pool each
+/// injection is a round trip through a sleeping worker, tens of µs, several times per
+/// sub-step), otherwise as a rayon parallel iterator. `$op` must be associative and
+/// commutative (max, and), so both give the same result.
 macro_rules! over_chunks {
     ($body:expr, $id:expr, $op:expr; $first:expr => $n0:expr $(, $rest:expr => $n:expr)* $(,)?) => {
-        if rayon::current_num_threads() == 1 {
+        if rayon::current_num_threads() == 1 || $first.len() <= $n0 {
             $first
                 .chunks_mut($n0)
                 $(.zip($rest.chunks_mut($n)))*
@@ -464,7 +466,8 @@ impl Dem {
                 forces::convex_pair(law, d, &ba, &bb, xi, dt_hist, band)
             }
         };
-        if rayon::current_num_threads() == 1 {
+        // One chunk of pairs or one thread: the plain loop (see `over_chunks`).
+        if rayon::current_num_threads() == 1 || cs.pairs.len() <= CHUNK {
             let acc = &mut cs.acc;
             if !cs.acc_zero {
                 acc.fill([0.0; 6]);

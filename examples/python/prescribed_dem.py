@@ -21,7 +21,7 @@ import math
 import struct
 import sys
 
-SCHEMA_VERSION = "0.1.0"
+SCHEMA_VERSION = "0.2.0"
 SAMPLES = 4  # sample points per axis per cut cell
 
 
@@ -91,7 +91,9 @@ class PrescribedDem:
         offset = [0.5, 0.5, 0.5]
         if face is not None:
             offset[face] = 0.0
-        parts, cells, fracs = [], [], []
+        # Runs of consecutive cells of one particle (the schema's SparseFractions form):
+        # run_particle, run_cell (first cell) and run_len per run, fraction per entry.
+        run_p, run_c, run_n, fracs = [], [], [], []
         for p, (c, r) in enumerate(zip(self.pos, self.radius)):
             entries = []
             ranges = []
@@ -119,10 +121,15 @@ class PrescribedDem:
                             entries.append((lin, f))
             entries.sort()
             for lin, f in entries:
-                parts.append(p)
-                cells.append(lin)
+                if run_p and run_p[-1] == p and run_c[-1] + run_n[-1] == lin:
+                    run_n[-1] += 1
+                else:
+                    run_p.append(p)
+                    run_c.append(lin)
+                    run_n.append(1)
                 fracs.append(f)
-        return {"dims": dims, "particle": u32s(parts), "cell": u32s(cells), "fraction": f64s(fracs)}
+        return {"dims": dims, "run_particle": u32s(run_p), "run_cell": u32s(run_c),
+                "run_len": u32s(run_n), "fraction": f64s(fracs)}
 
     def advance(self, control):
         dt = control["dt_s"]

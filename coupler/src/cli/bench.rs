@@ -45,6 +45,9 @@ pub struct TransportCase {
     pub recorder_busy_s: Option<f64>,
     /// Recording cases: time the coupling waited on a full recorder queue, s (last repeat).
     pub recorder_blocked_s: Option<f64>,
+    /// Recording cases: time the recorder held messages back while the fluid's parallel
+    /// advance ran, s (last repeat).
+    pub recorder_deferred_s: Option<f64>,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -138,6 +141,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             log_mb: recorders[c].as_ref().map(|r| r.writer.file_bytes as f64 / 1e6),
             recorder_busy_s: recorders[c].as_ref().map(|r| r.writer.encode_s + r.writer.write_s),
             recorder_blocked_s: recorders[c].as_ref().map(|r| r.send_blocked_s),
+            recorder_deferred_s: recorders[c].as_ref().map(|r| r.deferred_s),
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
@@ -170,12 +174,12 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                 c.cpu_ratio,
                 reps.join(" ")
             );
-            if let (Some(mb), Some(busy), Some(blocked)) =
-                (c.log_mb, c.recorder_busy_s, c.recorder_blocked_s)
+            if let (Some(mb), Some(busy), Some(blocked), Some(deferred)) =
+                (c.log_mb, c.recorder_busy_s, c.recorder_blocked_s, c.recorder_deferred_s)
             {
                 println!(
-                    "{:<14} log {mb:.0} MB; recorder thread busy {busy:.2} s, run blocked on it \
-                     {blocked:.2} s (last repeat)",
+                    "{:<14} log {mb:.0} MB; recorder thread busy {busy:.2} s, deferred to the \
+                     serial stages {deferred:.2} s, run blocked on it {blocked:.2} s (last repeat)",
                     ""
                 );
             }

@@ -8,9 +8,9 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use serde::{Deserialize, Serialize};
@@ -59,6 +59,10 @@ pub struct RecorderReport {
     pub encode_s: f64,
     /// Wall time senders spent blocked on a full queue, s.
     pub send_blocked_s: f64,
+    /// Wall time the recorder held messages back while a busy stage ran
+    /// ([`RecorderSender::busy`]), s.
+    #[serde(default)]
+    pub deferred_s: f64,
     /// The writer's counts (messages, bytes, file size, flushes, write time).
     pub writer: WriterStats,
 }
@@ -87,11 +91,37 @@ struct Shared {
     blocked_ns: AtomicU64,
     filtered: AtomicU64,
     failed: Mutex<Option<String>>,
+    /// Set while the coupling is in a stage that keeps every core busy (see [`BusyGuard`]).
+    busy: Mutex<bool>,
+    /// Signalled when `busy` is cleared.
+    idle: Condvar,
+    /// Wall time the recorder thread spent waiting for a busy stage to end, ns.
+    deferred_ns: AtomicU64,
 }
+
+/// The longest the recorder defers a message to a busy stage: past it, it writes anyway, so a
+/// run whose stages are all busy still records at full speed (only later).
+const MAX_DEFER: Duration = Duration::from_millis(250);
 
 impl Shared {
     fn failure(&self) -> Option<String> {
         self.failed.lock().map(|g| g.clone()).unwrap_or_else(|p| p.into_inner().clone())
+    }
+    fn set_busy(&self, busy: bool) {
+        let mut g = self.busy.lock().unwrap_or_else(|p| p.into_inner());
+        *g = busy;
+        if !busy {
+            self.idle.notify_all();
+        }
+    }
+    /// Waits until no busy stage runs, for at most [`MAX_DEFER`]; returns the time waited.
+    fn wait_idle(&self) -> Duration {
+        let t0 = Instant::now();
+        let g = self.busy.lock().unwrap_or_else(|p| p.into_inner());
+        if *g {
+            let _ = self.idle.wait_timeout_while(g, MAX_DEFER, |busy| *busy);
+        }
+        t0.elapsed()
     }
     fn fail(&self, detail: String) {
         let mut g = self.failed.lock().unwrap_or_else(|p| p.into_inner());
@@ -159,10 +189,31 @@ impl RecorderSender {
         }
     }
 
+    /// Marks a stage that keeps every core busy (the fluid's parallel advance) until the guard
+    /// drops. While it runs the recorder thread holds back its encoding and compression, for at
+    /// most 250 ms per message and only while its queue is less than half full, and does the
+    /// work in the serial stages that follow, on the core they leave idle. The messages of a step
+    /// are sent at its end, just before the next fluid advance, so without this the recorder's
+    /// work (7 ms per step on the quick scene) would compete with exactly that parallel stage.
+    pub fn busy(&self) -> BusyGuard<'_> {
+        self.shared.set_busy(true);
+        BusyGuard(&self.shared)
+    }
+
     fn stopped(&self) -> CouplerError {
         let detail =
             self.shared.failure().unwrap_or_else(|| "the recorder thread has stopped".to_string());
         CouplerError::Record { path: self.path.display().to_string(), detail }
+    }
+}
+
+/// A busy stage of the coupling, from [`RecorderSender::busy`] until dropped.
+#[must_use = "the stage counts as busy only while the guard lives"]
+pub struct BusyGuard<'a>(&'a Shared);
+
+impl Drop for BusyGuard<'_> {
+    fn drop(&mut self) {
+        self.0.set_busy(false);
     }
 }
 
@@ -191,7 +242,7 @@ impl Recorder {
             .name("cosim-recorder".to_string())
             .spawn(move || {
                 lower_priority();
-                run(writer, rx, policy, thread_shared)
+                run(writer, rx, policy, thread_shared, options.queue_capacity.max(1))
             })
             .map_err(|e| CouplerError::Record {
                 path: path.display().to_string(),
@@ -246,6 +297,7 @@ impl Recorder {
         };
         report.filtered = self.sender.shared.filtered.load(Ordering::Relaxed);
         report.send_blocked_s = self.sender.shared.blocked_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        report.deferred_s = self.sender.shared.deferred_ns.load(Ordering::Relaxed) as f64 * 1e-9;
         Ok(report)
     }
 }
@@ -264,6 +316,7 @@ fn run(
     rx: Receiver<Command>,
     policy: RecordPolicy,
     shared: Arc<Shared>,
+    capacity: usize,
 ) -> Result<RecorderReport, CouplerError> {
     let mut report = RecorderReport {
         path: writer.path().display().to_string(),
@@ -292,6 +345,12 @@ fn run(
                     report.dropped_after_error += 1;
                     Ok(())
                 } else {
+                    // A flight recorder only encodes into memory; a writing recorder defers its
+                    // compression and I/O to the serial stages, unless its queue is filling.
+                    if ring.is_none() && rx.len() < capacity / 2 {
+                        let waited = shared.wait_idle();
+                        shared.deferred_ns.fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
+                    }
                     handle(&mut writer, ring.as_mut(), rec, &mut report)
                 }
             }
@@ -349,4 +408,30 @@ fn handle(
 
 fn drain(writer: &mut LogWriter, ring: &mut FlightRing) -> Result<(), CouplerError> {
     ring.drain(|m| writer.write_encoded(m.channel, m.step, m.log_time_ns, &m.json))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recorder_waits_for_a_busy_stage_to_end_but_not_past_the_bound() {
+        let shared = Arc::new(Shared::default());
+        // Cleared after 60 ms: the wait lasts at least that long (and returns once cleared).
+        shared.set_busy(true);
+        let waiter = {
+            let s = shared.clone();
+            std::thread::spawn(move || s.wait_idle())
+        };
+        std::thread::sleep(Duration::from_millis(60));
+        shared.set_busy(false);
+        let waited = waiter.join().expect("waiter");
+        assert!(waited >= Duration::from_millis(60), "{waited:?}");
+        // Not busy: no wait at all.
+        assert!(shared.wait_idle() < Duration::from_millis(60));
+        // Never cleared: the wait ends at the bound.
+        shared.set_busy(true);
+        let waited = shared.wait_idle();
+        assert!(waited >= MAX_DEFER && waited < 40 * MAX_DEFER, "{waited:?}");
+    }
 }

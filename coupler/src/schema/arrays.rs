@@ -231,6 +231,20 @@ pub fn encode_base64<T: LeElement>(values: &[T]) -> String {
     with_base64(values, str::to_owned)
 }
 
+/// A borrowed bulk array: serialises exactly like the owned array of its element type (base64,
+/// or a blob reference inside a binary frame), for values a serialiser builds in scratch.
+#[derive(Debug, Clone, Copy)]
+pub struct LeSlice<'a, T>(pub &'a [T]);
+
+impl<T: LeElement> Serialize for LeSlice<'_, T> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match serialize_into_blob(self.0, serializer) {
+            Ok(done) => done,
+            Err(serializer) => with_base64(self.0, |text| serializer.serialize_str(text)),
+        }
+    }
+}
+
 macro_rules! le_array {
     ($name:ident, $t:ty, $doc:expr) => {
         #[doc = $doc]
@@ -267,12 +281,7 @@ macro_rules! le_array {
 
         impl Serialize for $name {
             fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-                match serialize_into_blob(&self.0, serializer) {
-                    Ok(done) => done,
-                    Err(serializer) => {
-                        with_base64(&self.0, |text| serializer.serialize_str(text))
-                    }
-                }
+                LeSlice(&self.0).serialize(serializer)
             }
         }
 

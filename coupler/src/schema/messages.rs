@@ -88,8 +88,10 @@ impl ParticleKinematics {
 /// Cell `cell` is the linear index `i + dims[0] * (j + dims[1] * k)` on this location's own
 /// grid (`dims` differ between the centre grid and the face grids when an axis has walls).
 /// Entries are sorted by particle, then cell; `particle`, `cell` and `fraction` have equal length.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
+///
+/// In memory every entry is explicit; on the wire and in the log the entries travel as runs of
+/// consecutive cells of one particle (see [`super::sparse`]), which is lossless for any order.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct SparseFractions {
     /// Number of points of this location along x, y, z.
     pub dims: [u32; 3],

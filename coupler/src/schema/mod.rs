@@ -12,6 +12,7 @@ pub mod handshake;
 pub mod messages;
 pub mod real;
 pub mod snapshot;
+pub mod sparse;
 
 use std::fmt;
 
@@ -29,7 +30,7 @@ use crate::CouplerError;
 
 /// Version of this schema (semver). A peer whose major version differs is refused; while the
 /// major version is 0, the minor version must match too.
-pub const SCHEMA_VERSION: &str = "0.1.0";
+pub const SCHEMA_VERSION: &str = "0.2.0";
 
 /// MCAP schema encoding of every channel.
 pub const SCHEMA_ENCODING: &str = "jsonschema";
@@ -183,7 +184,7 @@ impl fmt::Display for Channel {
 }
 
 /// The JSON Schema of every channel, by schema name (for `PROTOCOL.md` and `cosim schema`),
-/// with the schema version: `{"schema_version": "0.1.0", "schemas": {"cosim.StepControl": …}}`.
+/// with the schema version: `{"schema_version": "0.2.0", "schemas": {"cosim.StepControl": …}}`.
 pub fn all_json_schemas() -> serde_json::Value {
     let schemas: serde_json::Map<String, serde_json::Value> = Channel::ALL
         .iter()

@@ -411,6 +411,9 @@ impl Drop for ChildSide {
 pub struct FluidProcess {
     child: ChildSide,
     grid: GridDescription,
+    /// The `exchange` request of the last step, kept so the next one reuses its buffers
+    /// (the occupancy is megabytes per step).
+    exchange_req: Option<Frame>,
 }
 
 impl FluidProcess {
@@ -424,7 +427,7 @@ impl FluidProcess {
                 "its `welcome` has no `grid`; the fluid side must send its grid".into(),
             ));
         };
-        Ok(Self { child, grid })
+        Ok(Self { child, grid, exchange_req: None })
     }
 
     fn exchanged(&mut self, req: &Frame) -> Result<ExchangeReport, CouplerError> {
@@ -470,7 +473,17 @@ impl FluidBackend for FluidProcess {
         kin: &ParticleKinematics,
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError> {
-        self.exchanged(&Frame::Exchange { kinematics: kin.clone(), occupancy: occ.clone() })
+        let req = match self.exchange_req.take() {
+            Some(Frame::Exchange { mut kinematics, mut occupancy }) => {
+                kinematics.clone_from(kin);
+                copy_occupancy(&mut occupancy, occ);
+                Frame::Exchange { kinematics, occupancy }
+            }
+            _ => Frame::Exchange { kinematics: kin.clone(), occupancy: occ.clone() },
+        };
+        let r = self.exchanged(&req);
+        self.exchange_req = Some(req);
+        r
     }
 
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
@@ -479,6 +492,22 @@ impl FluidBackend for FluidProcess {
             Frame::FluidSnapshot { snapshot } => Ok(snapshot),
             other => Err(self.child.unexpected(req.kind(), &other, "fluid_snapshot")),
         }
+    }
+}
+
+/// Copies `src` into `dst`, reusing `dst`'s buffers (the derived `clone_from` would allocate).
+fn copy_occupancy(dst: &mut Occupancy, src: &Occupancy) {
+    dst.step = src.step;
+    for (d, s) in [
+        (&mut dst.centre, &src.centre),
+        (&mut dst.face_x, &src.face_x),
+        (&mut dst.face_y, &src.face_y),
+        (&mut dst.face_z, &src.face_z),
+    ] {
+        d.dims = s.dims;
+        d.particle.0.clone_from(&s.particle.0);
+        d.cell.0.clone_from(&s.cell.0);
+        d.fraction.0.clone_from(&s.fraction.0);
     }
 }
 
