@@ -226,8 +226,8 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         let t0 = Instant::now();
         // 1–2. Fluid: advance with ρ̄ⁿ, Dũ/Dt, loads by eqs. 5–6.
         let (loads, fluid) = {
-            // The fluid advance keeps both cores busy: the recorder waits for it to end.
-            let _busy = self.recorder.as_ref().map(|r| r.busy());
+            // The fluid advance keeps every core busy: a recorder waits for it to end.
+            let _busy = crate::record::busy_stage();
             self.fluid.advance(&control)?
         };
         checks::loads(control.step, &loads)?;

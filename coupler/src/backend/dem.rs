@@ -150,6 +150,8 @@ impl DemAdapter {
         })?;
         let p = &self.particles;
         let inside = &self.inside;
+        // The integration runs on every core: a recorder waits for it to end.
+        let _busy = crate::record::busy_stage();
         occupancy::compute_with(
             grid,
             &self.params,

@@ -20,6 +20,8 @@ pub use reader::{
     DecodedMessage, LogAttachment, LogChannel, LogEvent, LogSchema, ReadOutcome, Truncation,
     for_each_message, read_log, read_messages,
 };
-pub use recorder::{BusyGuard, Record, Recorder, RecorderOptions, RecorderReport, RecorderSender};
+pub use recorder::{
+    BusyGuard, Record, Recorder, RecorderOptions, RecorderReport, RecorderSender, busy_stage,
+};
 pub use stream::{StreamMessage, StreamReader, StreamWriter};
 pub use writer::{LogHeader, LogOptions, LogWriter, WriterStats};

@@ -91,10 +91,6 @@ struct Shared {
     blocked_ns: AtomicU64,
     filtered: AtomicU64,
     failed: Mutex<Option<String>>,
-    /// Set while the coupling is in a stage that keeps every core busy (see [`BusyGuard`]).
-    busy: Mutex<bool>,
-    /// Signalled when `busy` is cleared.
-    idle: Condvar,
     /// Wall time the recorder thread spent waiting for a busy stage to end, ns.
     deferred_ns: AtomicU64,
 }
@@ -103,25 +99,58 @@ struct Shared {
 /// run whose stages are all busy still records at full speed (only later).
 const MAX_DEFER: Duration = Duration::from_millis(250);
 
-impl Shared {
-    fn failure(&self) -> Option<String> {
-        self.failed.lock().map(|g| g.clone()).unwrap_or_else(|p| p.into_inner().clone())
+/// The stages of this process that keep every core busy, and the recorders waiting for them.
+#[derive(Default)]
+struct Gate {
+    /// Busy stages running now (stages on different threads may overlap).
+    running: Mutex<u32>,
+    /// Signalled when the last busy stage ends.
+    idle: Condvar,
+}
+
+impl Gate {
+    const fn new() -> Self {
+        Self { running: Mutex::new(0), idle: Condvar::new() }
     }
-    fn set_busy(&self, busy: bool) {
-        let mut g = self.busy.lock().unwrap_or_else(|p| p.into_inner());
-        *g = busy;
-        if !busy {
+    fn enter(&self) {
+        *self.running.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+    }
+    fn leave(&self) {
+        let mut g = self.running.lock().unwrap_or_else(|p| p.into_inner());
+        *g = g.saturating_sub(1);
+        if *g == 0 {
             self.idle.notify_all();
         }
     }
-    /// Waits until no busy stage runs, for at most [`MAX_DEFER`]; returns the time waited.
-    fn wait_idle(&self) -> Duration {
+    /// Waits until no busy stage runs, for at most `bound`; returns the time waited.
+    fn wait_idle(&self, bound: Duration) -> Duration {
         let t0 = Instant::now();
-        let g = self.busy.lock().unwrap_or_else(|p| p.into_inner());
-        if *g {
-            let _ = self.idle.wait_timeout_while(g, MAX_DEFER, |busy| *busy);
+        let g = self.running.lock().unwrap_or_else(|p| p.into_inner());
+        if *g > 0 {
+            let _ = self.idle.wait_timeout_while(g, bound, |running| *running > 0);
         }
         t0.elapsed()
+    }
+}
+
+/// The process-wide gate of [`busy_stage`].
+static GATE: Gate = Gate::new();
+
+/// Marks a stage that keeps every core busy (the fluid's parallel advance, the parallel
+/// occupancy integration) until the guard drops. While one runs, a recorder thread holds back
+/// its encoding and compression, for at most 250 ms per message and only while its queue is
+/// less than half full, and does the work in the serial stages, on the core they leave idle.
+/// The messages of a step are sent at its end, just before the next fluid advance, so without
+/// this the recorder's work (about 10 ms per step on the quick scene) would compete with
+/// exactly that parallel stage. Cheap (a mutex), harmless without a recorder.
+pub fn busy_stage() -> BusyGuard {
+    GATE.enter();
+    BusyGuard(())
+}
+
+impl Shared {
+    fn failure(&self) -> Option<String> {
+        self.failed.lock().map(|g| g.clone()).unwrap_or_else(|p| p.into_inner().clone())
     }
     fn fail(&self, detail: String) {
         let mut g = self.failed.lock().unwrap_or_else(|p| p.into_inner());
@@ -189,17 +218,6 @@ impl RecorderSender {
         }
     }
 
-    /// Marks a stage that keeps every core busy (the fluid's parallel advance) until the guard
-    /// drops. While it runs the recorder thread holds back its encoding and compression, for at
-    /// most 250 ms per message and only while its queue is less than half full, and does the
-    /// work in the serial stages that follow, on the core they leave idle. The messages of a step
-    /// are sent at its end, just before the next fluid advance, so without this the recorder's
-    /// work (7 ms per step on the quick scene) would compete with exactly that parallel stage.
-    pub fn busy(&self) -> BusyGuard<'_> {
-        self.shared.set_busy(true);
-        BusyGuard(&self.shared)
-    }
-
     fn stopped(&self) -> CouplerError {
         let detail =
             self.shared.failure().unwrap_or_else(|| "the recorder thread has stopped".to_string());
@@ -207,13 +225,13 @@ impl RecorderSender {
     }
 }
 
-/// A busy stage of the coupling, from [`RecorderSender::busy`] until dropped.
+/// A busy stage, from [`busy_stage`] until dropped.
 #[must_use = "the stage counts as busy only while the guard lives"]
-pub struct BusyGuard<'a>(&'a Shared);
+pub struct BusyGuard(());
 
-impl Drop for BusyGuard<'_> {
+impl Drop for BusyGuard {
     fn drop(&mut self) {
-        self.0.set_busy(false);
+        GATE.leave();
     }
 }
 
@@ -348,7 +366,7 @@ fn run(
                     // A flight recorder only encodes into memory; a writing recorder defers its
                     // compression and I/O to the serial stages, unless its queue is filling.
                     if ring.is_none() && rx.len() < capacity / 2 {
-                        let waited = shared.wait_idle();
+                        let waited = GATE.wait_idle(MAX_DEFER);
                         shared.deferred_ns.fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
                     }
                     handle(&mut writer, ring.as_mut(), rec, &mut report)
@@ -415,23 +433,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_recorder_waits_for_a_busy_stage_to_end_but_not_past_the_bound() {
-        let shared = Arc::new(Shared::default());
-        // Cleared after 60 ms: the wait lasts at least that long (and returns once cleared).
-        shared.set_busy(true);
+    fn the_recorder_waits_for_busy_stages_to_end_but_not_past_the_bound() {
+        let gate = Arc::new(Gate::new());
+        // Two overlapping stages, the last ends after 60 ms: the wait lasts at least that long.
+        gate.enter();
+        gate.enter();
         let waiter = {
-            let s = shared.clone();
-            std::thread::spawn(move || s.wait_idle())
+            let g = gate.clone();
+            std::thread::spawn(move || g.wait_idle(Duration::from_secs(30)))
         };
-        std::thread::sleep(Duration::from_millis(60));
-        shared.set_busy(false);
+        std::thread::sleep(Duration::from_millis(30));
+        gate.leave();
+        std::thread::sleep(Duration::from_millis(30));
+        gate.leave();
         let waited = waiter.join().expect("waiter");
-        assert!(waited >= Duration::from_millis(60), "{waited:?}");
-        // Not busy: no wait at all.
-        assert!(shared.wait_idle() < Duration::from_millis(60));
-        // Never cleared: the wait ends at the bound.
-        shared.set_busy(true);
-        let waited = shared.wait_idle();
+        assert!(
+            waited >= Duration::from_millis(60) && waited < Duration::from_secs(30),
+            "{waited:?}"
+        );
+        // No stage: no wait at all.
+        assert!(gate.wait_idle(Duration::from_secs(30)) < Duration::from_secs(1));
+        // A stage that never ends: the wait ends at the bound.
+        gate.enter();
+        let waited = gate.wait_idle(MAX_DEFER);
         assert!(waited >= MAX_DEFER && waited < 40 * MAX_DEFER, "{waited:?}");
     }
 }
