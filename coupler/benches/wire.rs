@@ -131,7 +131,8 @@ fn log_cost(msg: &coupler::schema::Occupancy) -> anyhow::Result<()> {
         face_y: explicit(&msg.face_y),
         face_z: explicit(&msg.face_z),
     };
-    let forms: [(&str, &dyn erased::Encode); 2] = [("runs", msg), ("explicit (0.1)", &old)];
+    let forms: [(&str, &dyn erased::Encode); 3] =
+        [("runs", msg), ("explicit (0.1)", &old), ("runs (again)", msg)];
     for (name, form) in forms {
         let mut json = Vec::with_capacity(4 << 20);
         let enc = time_ms(20, || {

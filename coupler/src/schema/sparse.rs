@@ -35,19 +35,27 @@ impl Runs {
         self.particle.clear();
         self.cell.clear();
         self.len.clear();
-        for (&p, &c) in particle.iter().zip(cell) {
-            if let (Some(&lp), Some(&lc), Some(ll)) =
-                (self.particle.last(), self.cell.last(), self.len.last_mut())
-                && lp == p
-                && u64::from(lc) + u64::from(*ll) == u64::from(c)
-            {
-                *ll += 1;
+        let n = particle.len().min(cell.len());
+        if n == 0 {
+            return;
+        }
+        let (mut p0, mut c0, mut len) = (particle[0], cell[0], 1u32);
+        for e in 1..n {
+            let (p, c) = (particle[e], cell[e]);
+            if p == p0 && u64::from(c0) + u64::from(len) == u64::from(c) {
+                len += 1;
                 continue;
             }
-            self.particle.push(p);
-            self.cell.push(c);
-            self.len.push(1);
+            self.push(p0, c0, len);
+            (p0, c0, len) = (p, c, 1);
         }
+        self.push(p0, c0, len);
+    }
+
+    fn push(&mut self, p: u32, c: u32, len: u32) {
+        self.particle.push(p);
+        self.cell.push(c);
+        self.len.push(len);
     }
 }
 
