@@ -998,6 +998,7 @@ fn read_batches(
     let outcome = read_log(path, |event| {
         match event {
             LogEvent::Metadata { name, entries } if name == METADATA_NAME => {
+                crate::record::check_log_schema(path, entries)?;
                 facts.metadata.extend(entries.iter().map(|(k, v)| (k.clone(), v.clone())));
             }
             LogEvent::Attachment(a) if a.name == SCENE_ATTACHMENT => {

@@ -424,6 +424,7 @@ impl Replayer<'_> {
     fn event(&mut self, event: LogEvent<'_>) -> Result<(), CouplerError> {
         match event {
             LogEvent::Metadata { name, entries } if name == METADATA_NAME => {
+                crate::record::check_log_schema(self.log, entries)?;
                 let m = self.header.metadata.get_or_insert_with(BTreeMap::new);
                 m.extend(entries.iter().map(|(k, v)| (k.clone(), v.clone())));
             }

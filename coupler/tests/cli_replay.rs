@@ -327,6 +327,42 @@ fn logs_replay_cannot_use_are_refused() {
     assert_eq!(code, Some(2));
     let (code, _, _) = cosim(&["replay", s(log()), "--drive", "sideways"]);
     assert_eq!(code, Some(2));
+
+    // A log of an older message schema (0.1 sent occupancy entries, not runs): refused up
+    // front, naming both versions, by replay and by diff.
+    let old = old_schema_log();
+    let (code, _, err) = cosim(&["replay", s(&old), "--drive", "dem"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("schema 0.1.0") && err.contains("reads schema 0.2"), "{err}");
+    let (code, _, err) = cosim(&["diff", s(&old), s(log())]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("schema 0.1.0") && err.contains("old-schema.mcap"), "{err}");
+}
+
+/// A minimal MCAP file as schema 0.1 wrote it: the run metadata and one occupancy message in
+/// the explicit (particle, cell) form, written with the `mcap` crate directly.
+fn old_schema_log() -> PathBuf {
+    let path = dir().join("old-schema.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&path).expect("create"));
+    let mut w = mcap::WriteOptions::new().create(file).expect("mcap");
+    let metadata = [("schema_version", "0.1.0"), ("policy", "all"), ("handover", "overwrite")]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    w.write_metadata(&mcap::records::Metadata { name: METADATA_NAME.to_string(), metadata })
+        .expect("metadata");
+    let schema = w.add_schema("cosim.Occupancy", "jsonschema", b"{}").expect("schema");
+    let channel = w.add_channel(schema, "/dem/occupancy", "json", &Default::default()).expect("ch");
+    let old = br#"{"step":0,"centre":{"dims":[1,1,1],"particle":"AAAAAA==","cell":"AAAAAA==","fraction":"AAAAAAAA8D8="},"face_x":{"dims":[1,1,1],"particle":"","cell":"","fraction":""},"face_y":{"dims":[1,1,1],"particle":"","cell":"","fraction":""},"face_z":{"dims":[1,1,1],"particle":"","cell":"","fraction":""}}"#;
+    let header = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence: 1,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&header, old).expect("message");
+    w.finish().expect("finish");
+    path
 }
 
 /// Copies the base log (header, attachments, messages) to `name.mcap`, leaving out the messages

@@ -151,7 +151,7 @@ impl DemAdapter {
         let p = &self.particles;
         let inside = &self.inside;
         // The integration runs on every core: a recorder waits for it to end.
-        let _busy = crate::record::busy_stage();
+        let busy = crate::record::busy_stage();
         occupancy::compute_with(
             grid,
             &self.params,
@@ -170,6 +170,7 @@ impl DemAdapter {
             &mut self.occ_scratch,
             &mut self.occ,
         );
+        drop(busy);
         to_message(grid, &self.occ, step, &mut self.occ_msg);
         Ok(())
     }

@@ -18,7 +18,7 @@ pub mod writer;
 pub use policy::{FlightRing, RecordPolicy};
 pub use reader::{
     DecodedMessage, LogAttachment, LogChannel, LogEvent, LogSchema, ReadOutcome, Truncation,
-    for_each_message, read_log, read_messages,
+    check_log_schema, for_each_message, read_log, read_messages,
 };
 pub use recorder::{
     BusyGuard, Record, Recorder, RecorderOptions, RecorderReport, RecorderSender, busy_stage,

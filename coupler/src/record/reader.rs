@@ -422,3 +422,24 @@ pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), 
     })?;
     Ok((out, outcome))
 }
+
+/// Refuses a log whose run metadata names a message schema this build cannot decode (before
+/// its messages fail one by one with an unknown field).
+pub fn check_log_schema(
+    path: &Path,
+    metadata: &BTreeMap<String, String>,
+) -> Result<(), CouplerError> {
+    let Some(theirs) = metadata.get("schema_version") else { return Ok(()) };
+    if crate::schema::check_compatible(crate::schema::Side::Coupler, theirs).is_ok() {
+        return Ok(());
+    }
+    Err(CouplerError::InvalidInput {
+        what: format!("log {}", path.display()),
+        detail: format!(
+            "it was written with message schema {theirs}, and this build reads schema {} (0.2 \
+             changed the occupancy lists to runs of cells); record it again with this build, or \
+             read it with the cosim that wrote it",
+            crate::schema::SCHEMA_VERSION
+        ),
+    })
+}

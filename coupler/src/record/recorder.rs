@@ -59,8 +59,7 @@ pub struct RecorderReport {
     pub encode_s: f64,
     /// Wall time senders spent blocked on a full queue, s.
     pub send_blocked_s: f64,
-    /// Wall time the recorder held messages back while a busy stage ran
-    /// ([`RecorderSender::busy`]), s.
+    /// Wall time the recorder held messages back while a busy stage ran ([`busy_stage`]), s.
     #[serde(default)]
     pub deferred_s: f64,
     /// The writer's counts (messages, bytes, file size, flushes, write time).

@@ -87,7 +87,8 @@ impl ParticleKinematics {
 ///
 /// Cell `cell` is the linear index `i + dims[0] * (j + dims[1] * k)` on this location's own
 /// grid (`dims` differ between the centre grid and the face grids when an axis has walls).
-/// Entries are sorted by particle, then cell; `particle`, `cell` and `fraction` have equal length.
+/// `particle`, `cell` and `fraction` have equal length. The built-in DEM sorts the entries by
+/// particle, then cell; a receiver must not rely on any order.
 ///
 /// In memory every entry is explicit; on the wire and in the log the entries travel as runs of
 /// consecutive cells of one particle (see [`super::sparse`]), which is lossless for any order.

@@ -42,7 +42,7 @@ impl Runs {
         let (mut p0, mut c0, mut len) = (particle[0], cell[0], 1u32);
         for e in 1..n {
             let (p, c) = (particle[e], cell[e]);
-            if p == p0 && u64::from(c0) + u64::from(len) == u64::from(c) {
+            if p == p0 && len < u32::MAX && u64::from(c0) + u64::from(len) == u64::from(c) {
                 len += 1;
                 continue;
             }
@@ -106,7 +106,7 @@ impl SparseRuns {
             if n == 0 {
                 return Err(format!("run {r} has run_len 0 (a run holds at least one entry)"));
             }
-            if particle.len() + n as usize > entries {
+            if n as usize > entries - particle.len() {
                 return Err(format!(
                     "the runs hold more entries than the {entries} values of fraction (run {r})"
                 ));

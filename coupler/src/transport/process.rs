@@ -411,8 +411,8 @@ impl Drop for ChildSide {
 pub struct FluidProcess {
     child: ChildSide,
     grid: GridDescription,
-    /// The `exchange` request of the last step, kept so the next one reuses its buffers
-    /// (the occupancy is megabytes per step).
+    /// The `exchange` request of the last step, kept so the next one reuses its occupancy
+    /// buffers (megabytes per step; the kinematics, a few kB, are cloned anew).
     exchange_req: Option<Frame>,
 }
 
