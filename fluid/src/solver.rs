@@ -64,6 +64,8 @@ pub struct FluidSolver {
     pcg: Option<Pcg>,
     partials: Vec<f64>,
     partials2: Vec<[f64; 4]>,
+    /// Per plane, in the end-of-step diagnostics: max |u_x|, |u_y|, |u_z| and min positive ρ̄.
+    partials3: Vec<[f64; 4]>,
     nu_t_max: f64,
     /// 1/ρ̄ at the faces (filled when ρ̄ is non-uniform).
     beta: FaceField,
@@ -126,6 +128,7 @@ impl FluidSolver {
             pcg,
             partials: vec![0.0; grid.n[2] + 2],
             partials2: vec![[0.0; 4]; grid.n[2] + 2],
+            partials3: vec![[0.0; 4]; grid.n[2] + 2],
             nu_t_max: 0.0,
             grid,
             bounds,
@@ -679,32 +682,42 @@ impl FluidSolver {
         let p = &state.pressure_pa;
         let vol = g.dx_m.powi(3);
         let inv_dx = 1.0 / g.dx_m;
-        // Per plane: [max |div|, max |u|, KE, first bad padded index or −1]; plus per-component max.
-        self.partials2.par_iter_mut().enumerate().for_each(|(kp, out)| {
-            *out = [0.0, 0.0, 0.0, -1.0];
-            if kp < 1 || kp > g.n[2] {
-                return;
-            }
-            for jp in 1..=g.n[1] {
-                for ip in 1..=g.n[0] {
-                    let id = ip + jp * s[1] + kp * s[2];
-                    let mut div = 0.0;
-                    for c in 0..3 {
-                        let u = vel.c[c][id];
-                        div += vel.c[c][id + s[c]] - u;
-                        out[1] = out[1].max(u.abs());
-                        out[2] += 0.25 * (rho[id] + rho[id - s[c]]) * u * u * vol;
-                        if !u.is_finite() && out[3] < 0.0 {
-                            out[3] = (id * 4 + c) as f64;
-                        }
-                    }
-                    if !p[id].is_finite() && out[3] < 0.0 {
-                        out[3] = (id * 4 + 3) as f64;
-                    }
-                    out[0] = out[0].max((div * inv_dx).abs());
+        // One pass per plane: [max |div|, max |u|, KE, first bad padded index or −1] and
+        // [max |u_x|, max |u_y|, max |u_z|, min positive ρ̄]. The ghosts hold copies or mirrors of
+        // interior values (periodic, no-slip, free-slip), so the interior maxima and minimum are
+        // those of the whole arrays.
+        self.partials2.par_iter_mut().zip(self.partials3.par_iter_mut()).enumerate().for_each(
+            |(kp, (out, comp))| {
+                *out = [0.0, 0.0, 0.0, -1.0];
+                *comp = [0.0, 0.0, 0.0, f64::INFINITY];
+                if kp < 1 || kp > g.n[2] {
+                    return;
                 }
-            }
-        });
+                for jp in 1..=g.n[1] {
+                    for ip in 1..=g.n[0] {
+                        let id = ip + jp * s[1] + kp * s[2];
+                        let mut div = 0.0;
+                        for c in 0..3 {
+                            let u = vel.c[c][id];
+                            div += vel.c[c][id + s[c]] - u;
+                            comp[c] = comp[c].max(u.abs());
+                            out[2] += 0.25 * (rho[id] + rho[id - s[c]]) * u * u * vol;
+                            if !u.is_finite() && out[3] < 0.0 {
+                                out[3] = (id * 4 + c) as f64;
+                            }
+                        }
+                        if rho[id] > 0.0 {
+                            comp[3] = comp[3].min(rho[id]);
+                        }
+                        if !p[id].is_finite() && out[3] < 0.0 {
+                            out[3] = (id * 4 + 3) as f64;
+                        }
+                        out[0] = out[0].max((div * inv_dx).abs());
+                    }
+                }
+                out[1] = comp[0].max(comp[1]).max(comp[2]);
+            },
+        );
         let mut ke = 0.0;
         for o in &self.partials2 {
             if o[3] >= 0.0 {
@@ -730,9 +743,16 @@ impl FluidSolver {
         } else {
             0.0
         };
-        let speed: f64 = vel.c.iter().map(|c| max_abs(c, s[2])).sum();
+        let mut comp = [0.0, 0.0, 0.0, f64::INFINITY];
+        for o in &self.partials3 {
+            for c in 0..3 {
+                comp[c] = comp[c].max(o[c]);
+            }
+            comp[3] = comp[3].min(o[3]);
+        }
+        let speed: f64 = comp[0] + comp[1] + comp[2];
         diag.cfl = dt * speed * inv_dx;
-        let nu = self.explicit_viscosity(min_positive(rho, s[2]));
+        let nu = self.explicit_viscosity(comp[3]);
         diag.viscous_number = dt * nu * inv_dx * inv_dx;
         diag.max_eddy_viscosity_m2_s = self.nu_t_max;
         diag.t_s = state.t_s;
