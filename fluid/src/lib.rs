@@ -30,8 +30,9 @@
 //! - Fluid acceleration: [`FluidSolver::acceleration`] = (ũⁿ⁺¹ − ũⁿ)/Δt + Σ_s w_s C(u⁽ˢ⁾), the
 //!   convective term weighted as the RK3 scheme applied it (¼, 0, ¾), which equals the sum of
 //!   all non-convective right-hand-side terms the integrator applied (−∇p/ρ̄, viscous,
-//!   buoyancy, forcing, F/ρ̄). Computed from ũⁿ⁺¹ BEFORE the coupler overwrites it.
-//!   [`FluidSolver::acceleration_without_force`] subtracts F/ρ̄_face (cheap, on demand).
+//!   buoyancy, forcing, F/ρ̄). Computed from ũⁿ⁺¹ BEFORE the coupler overwrites it (the
+//!   coupler's `hydro_loads` subtracts F/ρ̄_face itself where it needs the acceleration
+//!   without the external force).
 //! - Viscosity: explicit (Δt ≤ viscous_number·Δ²/ν) or Crank–Nicolson per RK stage
 //!   ([`ViscousTreatment::CrankNicolson`], [`viscous`]): three Helmholtz solves per stage with
 //!   the same transforms as the pressure (DST/DCT variants per velocity component), removing

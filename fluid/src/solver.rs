@@ -155,41 +155,6 @@ impl FluidSolver {
         &self.accel
     }
 
-    /// Writes Dũ/Dt − F/ρ̄_face (the acceleration without the external force of the last
-    /// step) into `out`, for the `force` and `state` (density) of that step.
-    pub fn acceleration_without_force(
-        &self,
-        state: &FluidState,
-        force: &ForceField,
-        out: &mut FaceField,
-    ) {
-        self.pool.install(|| self.acceleration_without_force_inner(state, force, out))
-    }
-
-    fn acceleration_without_force_inner(
-        &self,
-        state: &FluidState,
-        force: &ForceField,
-        out: &mut FaceField,
-    ) {
-        let s = self.grid.strides();
-        let rho = &state.density_kg_m3;
-        for c in 0..3 {
-            let o = s[c];
-            out.c[c]
-                .par_iter_mut()
-                .enumerate()
-                .zip(self.accel.c[c].par_iter().zip(force.c[c].par_iter()))
-                .for_each(|((id, out), (a, f))| {
-                    *out = if id >= o && id < rho.len() {
-                        a - f * 2.0 / (rho[id] + rho[id - o])
-                    } else {
-                        *a
-                    };
-                });
-        }
-    }
-
     /// Largest stable Δt for `state`, s: min(cfl·Δ/(max|u|+max|v|+max|w|),
     /// viscous_number·Δ²/ν_max, dt_max_s), ν_max = μ/min ρ̄ + (max ν_t of the last step).
     pub fn stable_dt(&self, state: &FluidState) -> f64 {
