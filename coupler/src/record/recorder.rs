@@ -99,7 +99,6 @@ struct Shared {
 const MAX_DEFER: Duration = Duration::from_millis(250);
 
 /// The stages of this process that keep every core busy, and the recorders waiting for them.
-#[derive(Default)]
 struct Gate {
     /// Busy stages running now (stages on different threads may overlap).
     running: Mutex<u32>,
@@ -259,7 +258,7 @@ impl Recorder {
             .name("cosim-recorder".to_string())
             .spawn(move || {
                 lower_priority();
-                run(writer, rx, policy, thread_shared, options.queue_capacity.max(1))
+                run(writer, rx, policy, thread_shared)
             })
             .map_err(|e| CouplerError::Record {
                 path: path.display().to_string(),
@@ -333,8 +332,8 @@ fn run(
     rx: Receiver<Command>,
     policy: RecordPolicy,
     shared: Arc<Shared>,
-    capacity: usize,
 ) -> Result<RecorderReport, CouplerError> {
+    let half_full = rx.capacity().unwrap_or(usize::MAX) / 2;
     let mut report = RecorderReport {
         path: writer.path().display().to_string(),
         policy: policy.to_string(),
@@ -364,7 +363,7 @@ fn run(
                 } else {
                     // A flight recorder only encodes into memory; a writing recorder defers its
                     // compression and I/O to the serial stages, unless its queue is filling.
-                    if ring.is_none() && rx.len() < capacity / 2 {
+                    if ring.is_none() && rx.len() < half_full {
                         let waited = GATE.wait_idle(MAX_DEFER);
                         shared.deferred_ns.fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
                     }
