@@ -432,23 +432,28 @@ mod tests {
 
     #[test]
     fn the_recorder_waits_for_busy_stages_to_end_but_not_past_the_bound() {
+        use std::sync::atomic::AtomicU32;
         let gate = Arc::new(Gate::new());
-        // Two overlapping stages, the last ends after 60 ms: the wait lasts at least that long.
+        let left = Arc::new(AtomicU32::new(0));
+        // Two overlapping stages: the waiter returns only after both have ended (it sees both
+        // counts, which happen before the ends they announce), whenever it started waiting.
         gate.enter();
         gate.enter();
         let waiter = {
-            let g = gate.clone();
-            std::thread::spawn(move || g.wait_idle(Duration::from_secs(30)))
+            let (g, l) = (gate.clone(), left.clone());
+            std::thread::spawn(move || {
+                let waited = g.wait_idle(Duration::from_secs(30));
+                (waited, l.load(Ordering::SeqCst))
+            })
         };
-        std::thread::sleep(Duration::from_millis(30));
-        gate.leave();
-        std::thread::sleep(Duration::from_millis(30));
-        gate.leave();
-        let waited = waiter.join().expect("waiter");
-        assert!(
-            waited >= Duration::from_millis(60) && waited < Duration::from_secs(30),
-            "{waited:?}"
-        );
+        for _ in 0..2 {
+            std::thread::sleep(Duration::from_millis(20));
+            left.fetch_add(1, Ordering::SeqCst);
+            gate.leave();
+        }
+        let (waited, seen) = waiter.join().expect("waiter");
+        assert_eq!(seen, 2, "returned before the last stage ended");
+        assert!(waited < Duration::from_secs(30), "{waited:?}");
         // No stage: no wait at all.
         assert!(gate.wait_idle(Duration::from_secs(30)) < Duration::from_secs(1));
         // A stage that never ends: the wait ends at the bound.
