@@ -64,7 +64,7 @@ pub struct StepRecord {
 }
 
 /// Wall time of the stages summed over a run, s.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageTotals {
     /// Fluid advance + loads (steps 1–2), as seen by the driver.
     pub fluid_advance_s: f64,
@@ -98,11 +98,45 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     /// Handshake and start: grid to the DEM, particle properties to the fluid, initial ρ̄ and
     /// blending from the initial particle state.
     pub fn start(
-        mut fluid: F,
-        mut dem: D,
+        fluid: F,
+        dem: D,
         opts: StepOptions,
         recorder: Option<RecorderSender>,
     ) -> Result<Self, CouplerError> {
+        let (mut c, occ) = Self::begin(fluid, dem, opts, None)?;
+        c.record_start(recorder, occ)?;
+        Ok(c)
+    }
+
+    /// Resumes from a checkpoint: the DEM side restores its particles and contacts before its
+    /// start (so the start reports them), the fluid side restores its fields right after its
+    /// start, and the driver takes the step, time, stable Δt and counters of the checkpoint.
+    /// The next [`Coupling::step`] is then bitwise the one the saved run would have taken.
+    pub fn resume(
+        fluid: F,
+        dem: D,
+        opts: StepOptions,
+        recorder: Option<RecorderSender>,
+        ckpt: crate::checkpoint::Checkpoint,
+    ) -> Result<Self, CouplerError> {
+        let crate::checkpoint::Checkpoint { header: h, fluid: fs, dem: ds } = ckpt;
+        let (mut c, occ) = Self::begin(fluid, dem, opts, Some((fs, ds)))?;
+        c.step = h.step;
+        c.t_s = h.t_s;
+        c.stable_dt_s = h.stable_dt_s;
+        c.substeps_total = h.substeps_total;
+        c.totals = h.totals;
+        c.kinematics.step = h.step;
+        c.record_start(recorder, occ)?;
+        Ok(c)
+    }
+
+    fn begin(
+        mut fluid: F,
+        mut dem: D,
+        opts: StepOptions,
+        restore: Option<(crate::checkpoint::SideState, crate::checkpoint::SideState)>,
+    ) -> Result<(Self, Occupancy), CouplerError> {
         if !(opts.dt_max_s > 0.0 && opts.dt_min_s > 0.0 && opts.dt_min_s <= opts.dt_max_s) {
             return Err(CouplerError::InvalidInput {
                 what: "coupling time steps".into(),
@@ -112,15 +146,21 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
                 ),
             });
         }
+        let (fluid_state, dem_state) = match restore {
+            Some((f, d)) => (Some(f), Some(d)),
+            None => (None, None),
+        };
+        if let Some(d) = dem_state {
+            dem.restore_state(d)?;
+        }
         let grid = fluid.grid();
         let props = dem.properties();
         let (kin, occ) = dem.start(&grid)?;
         let rep = fluid.start(&props, &kin, &occ)?;
-        if let Some(r) = &recorder {
-            r.record(0, 0.0, kin.clone())?;
-            r.record(0, 0.0, occ)?;
+        if let Some(f) = fluid_state {
+            fluid.restore_state(f)?;
         }
-        Ok(Self {
+        let c = Self {
             fluid,
             dem,
             props,
@@ -128,12 +168,44 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
             step: 0,
             t_s: 0.0,
             stable_dt_s: rep.stable_dt_s,
-            recorder,
+            recorder: None,
             kinematics: kin,
             substeps_total: 0,
             totals: StageTotals::default(),
             viz: None,
-        })
+        };
+        Ok((c, occ))
+    }
+
+    /// Records the starting kinematics and occupancy (at the current step and time).
+    fn record_start(
+        &mut self,
+        recorder: Option<RecorderSender>,
+        mut occ: Occupancy,
+    ) -> Result<(), CouplerError> {
+        if let Some(r) = &recorder {
+            occ.step = self.step;
+            r.record(self.step, self.t_s, self.kinematics.clone())?;
+            r.record(self.step, self.t_s, occ)?;
+        }
+        self.recorder = recorder;
+        Ok(())
+    }
+
+    /// Both sides' state for a checkpoint; `None` when a side cannot save its state (an
+    /// external or process backend).
+    pub fn save_sides(
+        &mut self,
+    ) -> Result<Option<(crate::checkpoint::SideState, crate::checkpoint::SideState)>, CouplerError>
+    {
+        let Some(f) = self.fluid.save_state()? else { return Ok(None) };
+        let Some(d) = self.dem.save_state()? else { return Ok(None) };
+        Ok(Some((f, d)))
+    }
+
+    /// The fluid's stable Δt after the last exchange, s.
+    pub fn stable_dt_s(&self) -> f64 {
+        self.stable_dt_s
     }
 
     /// Publishes Foxglove viewing messages through the recorder (see [`crate::viz`]).
@@ -331,6 +403,12 @@ pub struct RunSummary {
     pub recorder: Option<crate::record::RecorderReport>,
     /// Figures written (centroid series CSV/PNG, side-view snapshots).
     pub figures: Vec<String>,
+    /// The step this run resumed from (`cosim run --resume`), if it did.
+    pub resumed_from_step: Option<u64>,
+    /// MCAP logs of the whole run, oldest first (one per segment of a resumed run).
+    pub logs: Vec<String>,
+    /// Checkpoints: how many this segment wrote, the last one, or why there are none.
+    pub checkpoint: String,
 }
 
 /// Options of [`run`] that do not come from the scene.
@@ -344,6 +422,8 @@ pub struct RunOptions {
     pub handover: Handover,
     /// Write `out_dir/summary.json` (the CLI writes its own, embedding the returned summary).
     pub write_summary: bool,
+    /// Continue from this checkpoint (read from `out_dir`) instead of starting at t = 0.
+    pub resume: Option<Box<crate::checkpoint::Checkpoint>>,
 }
 
 /// Runs a coupled scene end to end: builds the backends, steps to `coupling.duration_s`,
@@ -368,7 +448,14 @@ pub fn run(
     let (setup, step_opts) =
         crate::backend::build::setup_from_scene(scene, &particles, opts.handover)?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| io_error(&opts.out_dir, e))?;
-    let log_path = opts.out_dir.join("run.mcap");
+    let resume = opts.resume.as_deref();
+    // A resumed run records into a new segment: the killed run's log may end mid-chunk.
+    let mut logs = resume.map(|c| c.header.logs.clone()).unwrap_or_default();
+    let log_name = match resume {
+        None => "run.mcap".to_string(),
+        Some(c) => format!("run-part{}-from-step-{}.mcap", logs.len() + 1, c.header.step),
+    };
+    let log_path = opts.out_dir.join(&log_name);
     let recorder = if s.physics.recording {
         let policy = crate::backend::build::record_policy(&s.recording);
         let options = RecorderOptions { policy, ..Default::default() };
@@ -381,6 +468,11 @@ pub fn run(
             Some(scene.text.clone()),
         );
         header.metadata.insert("handover".into(), opts.handover.name().into());
+        if let Some(c) = resume {
+            header.metadata.insert("resumed_from_step".into(), c.header.step.to_string());
+            header.metadata.insert("resumed_from_t_s".into(), c.header.t_s.to_string());
+            header.metadata.insert("earlier_logs".into(), c.header.logs.join(", "));
+        }
         for (side, b) in [("fluid", &s.transport.fluid), ("dem", &s.transport.dem)] {
             let how = match (&b.process, mode) {
                 (Some(cmd), _) => format!("process: {}", cmd.join(" ")),
@@ -392,6 +484,7 @@ pub fn run(
         header.particles_json = Some(serde_json::to_string(&particles).map_err(|e| {
             CouplerError::Encode { message: "particles.json".into(), detail: e.to_string() }
         })?);
+        logs.push(log_name.clone());
         Some(Recorder::start(&log_path, options, &header)?)
     } else {
         None
@@ -406,9 +499,44 @@ pub fn run(
         particles: particles.clone(),
         handover: opts.handover.name().into(),
     };
+    let plan = CheckpointPlan {
+        dir: opts.out_dir.clone(),
+        every_wall_s: s.output.checkpoint_every_wall_s,
+        every_steps: s.output.checkpoint_every_steps,
+        template: crate::checkpoint::CheckpointHeader {
+            cosim_version: env!("CARGO_PKG_VERSION").into(),
+            schema_version: crate::schema::SCHEMA_VERSION.into(),
+            scene: s.name.clone(),
+            scene_text: scene.text.clone(),
+            scene_base_dir: scene.base_dir.display().to_string(),
+            mode: mode.name().into(),
+            handover: opts.handover.name().into(),
+            step: 0,
+            t_s: 0.0,
+            stable_dt_s: 0.0,
+            substeps_total: 0,
+            wall_s: 0.0,
+            totals: StageTotals::default(),
+            outputs: None,
+            logs: logs.clone(),
+        },
+        wall_before_s: resume.map_or(0.0, |c| c.header.wall_s),
+        started: t0,
+        last: t0,
+        written: 0,
+        last_path: None,
+        unavailable: None,
+        failed: None,
+    };
     let result = side_backends(scene, &setup, mode, &ctx, &opts.out_dir).and_then(|(f, d)| {
         let viz_every = if s.physics.recording { u64::from(s.recording.foxglove_every) } else { 0 };
-        drive(Coupling::start(f, d, step_opts, sender), duration, progress, outputs, viz_every)
+        let c = match resume {
+            None => Coupling::start(f, d, step_opts, sender),
+            Some(ck) => Coupling::resume(f, d, step_opts, sender, ck.clone()),
+        };
+        let outputs_state = resume.and_then(|c| c.header.outputs.clone());
+        let run = DriveSpec { duration, outputs, outputs_state, viz_every, plan };
+        drive(c, run, progress)
     });
 
     let wall = t0.elapsed().as_secs_f64();
@@ -423,12 +551,12 @@ pub fn run(
         None => None,
     };
     let log = recorder.as_ref().map(|r| r.path.clone());
-    let (steps, substeps, t_end, n_particles, last, stages, figures) = result?;
+    let (steps, substeps, t_end, n_particles, last, stages, figures, plan) = result?;
     progress.end(t_end, steps);
     let summary = RunSummary {
         scene: s.name.clone(),
         mode: mode.name().into(),
-        wall_s: wall,
+        wall_s: wall + plan.wall_before_s,
         steps,
         substeps,
         t_end_s: t_end,
@@ -441,6 +569,9 @@ pub fn run(
         log,
         recorder,
         figures: figures.iter().map(|f| f.display().to_string()).collect(),
+        resumed_from_step: resume.map(|c| c.header.step),
+        logs,
+        checkpoint: plan.describe(),
     };
     if opts.write_summary {
         let path = opts.out_dir.join("summary.json");
@@ -452,7 +583,107 @@ pub fn run(
     Ok(summary)
 }
 
-type DriveResult = (u64, u64, f64, usize, Option<StepRecord>, StageTotals, Vec<PathBuf>);
+type DriveResult =
+    (u64, u64, f64, usize, Option<StepRecord>, StageTotals, Vec<PathBuf>, CheckpointPlan);
+
+/// What [`drive`] runs besides the coupling itself.
+struct DriveSpec {
+    duration: f64,
+    outputs: Option<OutputSpec>,
+    /// The output writers' state of the checkpoint a resumed run starts from.
+    outputs_state: Option<crate::output::OutputsState>,
+    viz_every: u64,
+    plan: CheckpointPlan,
+}
+
+/// When and where a run writes checkpoints, and what it has written.
+struct CheckpointPlan {
+    dir: PathBuf,
+    every_wall_s: f64,
+    every_steps: u64,
+    /// The header of every checkpoint of this run, counters left to fill.
+    template: crate::checkpoint::CheckpointHeader,
+    /// Wall time of the earlier segments of a resumed run, s.
+    wall_before_s: f64,
+    started: Instant,
+    last: Instant,
+    written: u64,
+    last_path: Option<PathBuf>,
+    /// Why the backends cannot checkpoint (process or external sides).
+    unavailable: Option<String>,
+    /// The last failed write (the run goes on: a checkpoint is a safety net, not a result).
+    failed: Option<String>,
+}
+
+impl CheckpointPlan {
+    fn enabled(&self) -> bool {
+        (self.every_wall_s > 0.0 || self.every_steps > 0) && self.unavailable.is_none()
+    }
+
+    /// Writes a checkpoint if one is due (or `force`), reporting through `progress`.
+    fn maybe_write<F: FluidBackend, D: DemBackend>(
+        &mut self,
+        c: &mut Coupling<F, D>,
+        outputs: Option<&RunOutputs>,
+        force: bool,
+        progress: &mut dyn ProgressSink,
+    ) -> Result<(), CouplerError> {
+        if !self.enabled() {
+            return Ok(());
+        }
+        let by_steps = self.every_steps > 0 && c.steps().is_multiple_of(self.every_steps);
+        let by_wall =
+            self.every_wall_s > 0.0 && self.last.elapsed().as_secs_f64() >= self.every_wall_s;
+        if !(force || by_steps || by_wall) {
+            return Ok(());
+        }
+        let Some((fluid, dem)) = c.save_sides()? else {
+            let why = "off: a side runs as a process or external backend, which cannot save its state (use --mode thread or in-process)";
+            progress.note(&format!("[checkpoint] {why}"));
+            self.unavailable = Some(why.into());
+            return Ok(());
+        };
+        let mut header = self.template.clone();
+        header.step = c.steps();
+        header.t_s = c.t_s();
+        header.stable_dt_s = c.stable_dt_s();
+        header.substeps_total = c.substeps_total();
+        header.wall_s = self.wall_before_s + self.started.elapsed().as_secs_f64();
+        header.totals = c.totals().clone();
+        header.outputs = outputs.map(RunOutputs::state);
+        let ckpt = crate::checkpoint::Checkpoint { header, fluid, dem };
+        match ckpt.write(&self.dir) {
+            Ok(p) => {
+                self.written += 1;
+                self.last_path = Some(p);
+                self.failed = None;
+            }
+            Err(e) => {
+                progress.note(&format!("[checkpoint] not written at step {}: {e}", c.steps()));
+                self.failed = Some(e.to_string());
+            }
+        }
+        self.last = Instant::now();
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        if let Some(why) = &self.unavailable {
+            return why.clone();
+        }
+        if self.every_wall_s <= 0.0 && self.every_steps == 0 {
+            return "off (output.checkpoint_every_wall_s = 0)".into();
+        }
+        let mut d = match &self.last_path {
+            Some(p) => format!("{} written, the last: {}", self.written, p.display()),
+            None => "none written".into(),
+        };
+        if let Some(e) = &self.failed {
+            d.push_str(&format!("; the last attempt failed: {e}"));
+        }
+        d
+    }
+}
 
 /// What the output writers of a run need besides the particle volumes (which come, in run
 /// order, from the DEM side's properties).
@@ -580,11 +811,10 @@ fn side_backends(
 
 fn drive<F: FluidBackend, D: DemBackend>(
     c: Result<Coupling<F, D>, CouplerError>,
-    duration: f64,
+    run: DriveSpec,
     progress: &mut dyn ProgressSink,
-    spec: Option<OutputSpec>,
-    viz_every: u64,
 ) -> Result<DriveResult, Failure> {
+    let DriveSpec { duration, outputs: spec, outputs_state, viz_every, mut plan } = run;
     let mut c = c.map_err(|e| (e, 0, 0.0))?;
     if viz_every > 0
         && let Some(o) = spec.as_ref()
@@ -617,41 +847,21 @@ fn drive<F: FluidBackend, D: DemBackend>(
         ),
         None => None,
     };
-    let mut observe = |c: &mut Coupling<F, D>| -> Result<(), CouplerError> {
-        if let Some(o) = outputs.as_mut() {
-            // The fluid fields live on the fluid side (another thread or process): fetched as
-            // a snapshot message only when a stress map or a VTK file is due.
-            let snapshot =
-                if o.wants_fluid(c.steps(), c.t_s()) { Some(c.fluid_snapshot()?) } else { None };
-            let fields = snapshot.map(|s| {
-                let velocity = [s.velocity_x_m_s.0, s.velocity_y_m_s.0, s.velocity_z_m_s.0];
-                (velocity, s.pressure_pa.0, s.density_kg_m3.0)
-            });
-            let fluid = fields.as_ref().map(|(v, p, r)| crate::output::vtk::FluidFields {
-                velocity_m_s: v,
-                pressure_pa: p,
-                density_kg_m3: r,
-                occupancy: None,
-            });
-            let k = c.kinematics();
-            o.observe(
-                c.steps(),
-                c.t_s(),
-                k.positions_m.as_slice(),
-                Some(k.velocities_m_s.as_slice()),
-                fluid.as_ref(),
-            )?;
-        }
-        Ok(())
-    };
-    observe(&mut c).map_err(at(&c))?;
+    match (outputs.as_mut(), outputs_state) {
+        // Resumed: the checkpoint was written after this step's outputs.
+        (Some(o), Some(state)) => o.restore(state).map_err(at(&c))?,
+        _ => observe(&mut c, outputs.as_mut()).map_err(at(&c))?,
+    }
     let mut last = None;
     while c.t_s() < duration * (1.0 - 1e-12) {
         let dt = c.next_dt(duration).map_err(at(&c))?;
         last = Some(c.step(dt).map_err(at(&c))?);
         progress.update(c.t_s(), c.steps());
-        observe(&mut c).map_err(at(&c))?;
+        observe(&mut c, outputs.as_mut()).map_err(at(&c))?;
+        plan.maybe_write(&mut c, outputs.as_ref(), false, progress).map_err(at(&c))?;
     }
+    // A final checkpoint, so the run can be extended (and a resumed finished run is a no-op).
+    plan.maybe_write(&mut c, outputs.as_ref(), true, progress).map_err(at(&c))?;
     let figures = match outputs.as_mut() {
         Some(o) => o.finish().map_err(at(&c))?,
         None => Vec::new(),
@@ -664,7 +874,37 @@ fn drive<F: FluidBackend, D: DemBackend>(
         last,
         c.totals().clone(),
         figures,
+        plan,
     ))
+}
+
+/// Hands the state after a step to the output writers; the fluid fields (which live on the
+/// fluid side: another thread or process) are fetched as a snapshot only when a stress map or
+/// a VTK file is due.
+fn observe<F: FluidBackend, D: DemBackend>(
+    c: &mut Coupling<F, D>,
+    outputs: Option<&mut RunOutputs>,
+) -> Result<(), CouplerError> {
+    let Some(o) = outputs else { return Ok(()) };
+    let snapshot = if o.wants_fluid(c.steps(), c.t_s()) { Some(c.fluid_snapshot()?) } else { None };
+    let fields = snapshot.map(|s| {
+        let velocity = [s.velocity_x_m_s.0, s.velocity_y_m_s.0, s.velocity_z_m_s.0];
+        (velocity, s.pressure_pa.0, s.density_kg_m3.0)
+    });
+    let fluid = fields.as_ref().map(|(v, p, r)| crate::output::vtk::FluidFields {
+        velocity_m_s: v,
+        pressure_pa: p,
+        density_kg_m3: r,
+        occupancy: None,
+    });
+    let k = c.kinematics();
+    o.observe(
+        c.steps(),
+        c.t_s(),
+        k.positions_m.as_slice(),
+        Some(k.velocities_m_s.as_slice()),
+        fluid.as_ref(),
+    )
 }
 
 /// What the figure and VTK writers of a run need (nothing without particles). Classes are

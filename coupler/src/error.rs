@@ -117,6 +117,14 @@ pub enum CouplerError {
         /// What failed.
         detail: String,
     },
+    /// Writing, reading or restoring a checkpoint failed.
+    #[error("checkpoint {path}: {detail}")]
+    Checkpoint {
+        /// The checkpoint file (or the run folder).
+        path: String,
+        /// What failed, and what to do.
+        detail: String,
+    },
     /// Reading an MCAP log failed.
     #[error("reading log {path} at byte {offset}: {detail}")]
     LogRead {

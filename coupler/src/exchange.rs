@@ -423,6 +423,15 @@ impl Exchange {
         }
     }
 
+    /// After a restore from a checkpoint: the faces where `force` is non-zero are the ones the
+    /// next [`Exchange::update`] clears first (what the saved run's last update left there).
+    pub fn restore_force_support(&mut self, force: [&[f64]; 3]) {
+        for (touched, f) in self.prev_touched.iter_mut().zip(force) {
+            touched.clear();
+            touched.extend(f.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, _)| i));
+        }
+    }
+
     /// The handover mode.
     pub fn mode(&self) -> Handover {
         self.mode

@@ -2,6 +2,7 @@
 //! replay, and the library behind the `cosim` program.
 
 pub mod backend;
+pub mod checkpoint;
 pub mod checks;
 pub mod cli;
 pub mod compare;

@@ -84,6 +84,14 @@ pub enum DemError {
         /// Sub-step index within the call.
         sub_step: usize,
     },
+    /// A saved state (checkpoint) does not fit the particles it is restored into.
+    #[error("cannot restore {what}: {detail}; the checkpoint belongs to another run or is damaged")]
+    Restart {
+        /// Which part of the saved state.
+        what: String,
+        /// What is wrong with it.
+        detail: String,
+    },
     /// The input arrays have the wrong length.
     #[error("{what} has {got} entries but there are {expected} particles")]
     LengthMismatch {

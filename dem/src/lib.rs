@@ -81,6 +81,7 @@ pub mod world;
 
 pub use contact::{ContactLaw, Damping, NormalModel, StableStep};
 pub use error::DemError;
+pub use neighbor::ContactHistory;
 pub use particles::{Particles, Quat, Vec3};
 pub use shape::{ConvexShape, ShapeHandle, ShapeTable};
 pub use solver::{AdvanceReport, Dem, DemParams};

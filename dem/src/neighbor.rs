@@ -58,6 +58,30 @@ pub struct ContactState {
     pub rebuilds: u64,
 }
 
+/// The persistent contact state of a particle set ([`ContactState::history`]): what a
+/// checkpoint must keep so a restarted run continues bitwise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactHistory {
+    /// Verlet pairs (a, b), a < b, sorted.
+    pub pairs: Vec<[u32; 2]>,
+    /// Tangential spring of each pair (of b relative to a), m.
+    pub xi: Vec<Vec3>,
+    /// Tangential spring of each (particle, wall), particle-major, m.
+    pub wall_xi: Vec<Vec3>,
+    /// Number of walls the springs are for.
+    pub n_walls: usize,
+    /// Verlet skin the list was built with, m.
+    pub skin_m: f64,
+    /// Positions at the last rebuild (the displacement trigger), m.
+    pub ref_pos: Vec<Vec3>,
+    /// Last contact force per particle, N.
+    pub force: Vec<Vec3>,
+    /// Last contact torque per particle, N·m.
+    pub torque: Vec<Vec3>,
+    /// Rebuilds so far.
+    pub rebuilds: u64,
+}
+
 impl ContactState {
     /// Forgets the neighbour list (history is kept for pairs that survive the next rebuild,
     /// unless the particle count changed).
@@ -79,6 +103,143 @@ impl ContactState {
     /// Last contact torque on each particle, N m.
     pub fn torque_n_m(&self) -> &[Vec3] {
         &self.torque
+    }
+
+    /// Derives the incidence lists and sizes the per-particle buffers from `pairs` (sorted,
+    /// with `first_off` and `xi` filled) and marks the list built. `cursor` is scratch.
+    /// `same_n`: the particle set is the one the wall springs were kept for.
+    fn index_pairs(
+        &mut self,
+        n: usize,
+        all_balls: bool,
+        nw: usize,
+        skin_m: f64,
+        same_n: bool,
+        cursor: &mut Vec<u32>,
+    ) {
+        // Incidence of each particle as the second member, in pair order.
+        self.second_off.clear();
+        self.second_off.resize(n + 1, 0);
+        for pr in &self.pairs {
+            self.second_off[pr[1] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            self.second_off[i + 1] += self.second_off[i];
+        }
+        self.second_pairs.resize(self.pairs.len(), 0);
+        cursor.clear();
+        cursor.extend_from_slice(&self.second_off[..n]);
+        for (k, pr) in self.pairs.iter().enumerate() {
+            let b = pr[1] as usize;
+            self.second_pairs[cursor[b] as usize] = k as u32;
+            cursor[b] += 1;
+        }
+        if self.wall_xi.len() != n * nw || !same_n || self.n_walls != nw {
+            self.wall_xi.clear();
+            self.wall_xi.resize(n * nw, Vec3::zeros());
+        }
+        self.pair_out.resize(self.pairs.len(), PairForce::default());
+        self.force.resize(n, Vec3::zeros());
+        self.torque.resize(n, Vec3::zeros());
+        self.kin.resize(n, crate::forces::Kin::default());
+        self.acc.resize(n, [0.0; 6]);
+        self.acc_zero = false;
+        self.all_balls = all_balls;
+        self.n = n;
+        self.n_walls = nw;
+        self.skin_m = skin_m;
+        self.built = true;
+    }
+
+    /// The persistent part of the contact state, for a checkpoint: the pair list with its
+    /// tangential springs, the wall springs, the rebuild reference positions and the last
+    /// forces (velocity Verlet starts the next sub-step from them). `None` before the first
+    /// force evaluation (nothing to keep: a restore then starts like a fresh run).
+    pub fn history(&self) -> Option<ContactHistory> {
+        if !(self.built && self.forces_valid) {
+            return None;
+        }
+        Some(ContactHistory {
+            pairs: self.pairs.clone(),
+            xi: self.xi.clone(),
+            wall_xi: self.wall_xi.clone(),
+            n_walls: self.n_walls,
+            skin_m: self.skin_m,
+            ref_pos: self.ref_pos.clone(),
+            force: self.force.clone(),
+            torque: self.torque.clone(),
+            rebuilds: self.rebuilds,
+        })
+    }
+
+    /// Restores what [`ContactState::history`] saved, for the particles `p` (same particles,
+    /// same order, same walls; called through [`Particles::restore_contacts`]), so the next
+    /// [`crate::Dem::advance`] continues bitwise as the saved run would have. Checks every length and that the pairs are sorted, distinct and in
+    /// range.
+    pub(crate) fn restore(&mut self, p: &Particles, h: ContactHistory) -> Result<(), DemError> {
+        let n = p.len();
+        let bad = |what: &str, detail: String| DemError::Restart { what: what.into(), detail };
+        if h.xi.len() != h.pairs.len() {
+            return Err(bad(
+                "contact history xi",
+                format!("{} springs for {} pairs", h.xi.len(), h.pairs.len()),
+            ));
+        }
+        for (what, len) in
+            [("ref_pos", h.ref_pos.len()), ("force", h.force.len()), ("torque", h.torque.len())]
+        {
+            if len != n {
+                return Err(bad(
+                    &format!("contact history {what}"),
+                    format!("{len} entries for {n} particles"),
+                ));
+            }
+        }
+        if h.wall_xi.len() != n * h.n_walls {
+            return Err(bad(
+                "contact history wall_xi",
+                format!("{} entries for {n} particles × {} walls", h.wall_xi.len(), h.n_walls),
+            ));
+        }
+        if !(h.skin_m.is_finite() && h.skin_m > 0.0) {
+            return Err(bad(
+                "contact history skin_m",
+                format!("{} m; must be finite and > 0", h.skin_m),
+            ));
+        }
+        for (k, pr) in h.pairs.iter().enumerate() {
+            let sorted = k == 0 || h.pairs[k - 1] < *pr;
+            if !(pr[0] < pr[1] && (pr[1] as usize) < n && sorted) {
+                return Err(bad(
+                    "contact history pairs",
+                    format!("pair {k} = {pr:?} is not a < b < {n} in strictly increasing order"),
+                ));
+            }
+        }
+        self.first_off.clear();
+        self.first_off.resize(n + 1, 0);
+        for pr in &h.pairs {
+            self.first_off[pr[0] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            self.first_off[i + 1] += self.first_off[i];
+        }
+        self.pairs = h.pairs;
+        self.xi = h.xi;
+        self.wall_xi = h.wall_xi;
+        self.ref_pos = h.ref_pos;
+        self.force = h.force;
+        self.torque = h.torque;
+        self.rebuilds = h.rebuilds;
+        let mut cursor = Vec::new();
+        // The wall springs are this particle set's: index_pairs keeps them when n and the
+        // wall count agree.
+        self.n = n;
+        self.n_walls = h.n_walls;
+        let all_balls = p.shape.iter().all(|s| s.is_ball());
+        self.index_pairs(n, all_balls, h.n_walls, h.skin_m, true, &mut cursor);
+        self.forces_valid = true;
+        Ok(())
     }
 
     /// Reorders with `order[new] = old`, `new_of_old[old] = new`.
@@ -266,6 +427,7 @@ impl CellList {
             self.stride = overflow.next_power_of_two();
         }
         // Swap the current list into the old buffers and compact the new one.
+        let all_balls = p.shape.iter().all(|s| s.is_ball());
         let cs = &mut p.contacts;
         let same_n = cs.n == n && cs.first_off.len() == n + 1;
         std::mem::swap(&mut cs.pairs, &mut cs.pairs_old);
@@ -300,39 +462,9 @@ impl CellList {
             }
             cs.first_off.push(cs.pairs.len() as u32);
         }
-        // Incidence of each particle as the second member, in pair order.
-        cs.second_off.clear();
-        cs.second_off.resize(n + 1, 0);
-        for pr in &cs.pairs {
-            cs.second_off[pr[1] as usize + 1] += 1;
-        }
-        for i in 0..n {
-            cs.second_off[i + 1] += cs.second_off[i];
-        }
-        cs.second_pairs.resize(cs.pairs.len(), 0);
-        self.cell_of.copy_from_slice(&cs.second_off[..n]);
-        for (k, pr) in cs.pairs.iter().enumerate() {
-            let b = pr[1] as usize;
-            cs.second_pairs[self.cell_of[b] as usize] = k as u32;
-            self.cell_of[b] += 1;
-        }
-        if cs.wall_xi.len() != n * nw || !same_n || cs.n_walls != nw {
-            cs.wall_xi.clear();
-            cs.wall_xi.resize(n * nw, Vec3::zeros());
-        }
-        cs.pair_out.resize(cs.pairs.len(), PairForce::default());
         cs.ref_pos.clear();
         cs.ref_pos.extend_from_slice(&p.position_m);
-        cs.force.resize(n, Vec3::zeros());
-        cs.torque.resize(n, Vec3::zeros());
-        cs.kin.resize(n, crate::forces::Kin::default());
-        cs.acc.resize(n, [0.0; 6]);
-        cs.acc_zero = false;
-        cs.all_balls = p.shape.iter().all(|s| s.is_ball());
-        cs.n = n;
-        cs.n_walls = nw;
-        cs.skin_m = skin_m;
-        cs.built = true;
+        cs.index_pairs(n, all_balls, nw, skin_m, same_n, &mut self.cell_of);
         cs.rebuilds += 1;
         Ok(())
     }

@@ -3,7 +3,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::DemError;
-use crate::neighbor::ContactState;
+use crate::neighbor::{ContactHistory, ContactState};
 use crate::shape::{ConvexShape, ShapeHandle, ShapeTable};
 
 /// Vector type of the crate (nalgebra).
@@ -45,6 +45,15 @@ pub struct Particles {
 }
 
 impl Particles {
+    /// Restores a contact state saved by [`ContactState::history`] for these particles (same
+    /// set, same order, same walls): the next advance continues bitwise as the saved run.
+    pub fn restore_contacts(&mut self, h: ContactHistory) -> Result<(), DemError> {
+        let mut cs = std::mem::take(&mut self.contacts);
+        let r = cs.restore(self, h);
+        self.contacts = cs;
+        r
+    }
+
     /// An empty set.
     pub fn new() -> Self {
         Self::default()

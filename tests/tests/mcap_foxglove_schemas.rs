@@ -83,6 +83,7 @@ foxglove_every = 2
         mode: Some(coupler::transport::Mode::Thread),
         handover: coupler::exchange::Handover::Overwrite,
         write_summary: false,
+        resume: None,
     };
     let mut quiet = coupler::progress::Progress::new(coupler::progress::ProgressMode::Silent);
     let summary = coupler::driver::run(&loaded, &opts, &mut quiet).expect("runs");

@@ -13,7 +13,7 @@ use dem::{Dem, Gravity, Particles, Vec3};
 use parry3d_f64::math::Vector as GVector;
 use parry3d_f64::shape::Shape;
 
-use super::{DemBackend, GridDescription, ParticleProperties, check_len};
+use super::{DemBackend, GridDescription, ParticleProperties, SideState, check_len};
 use crate::CouplerError;
 use crate::backend::fluid::to_message;
 use crate::occupancy::{
@@ -224,6 +224,84 @@ impl DemBackend for DemAdapter {
         Ok((self.kinematics(0), self.occ_msg.clone()))
     }
 
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        let p = &self.particles;
+        let mut s = SideState::default();
+        s.put_u32s("ids", self.ids.clone());
+        s.put_f64s("position_m", flat(&p.position_m));
+        s.put_f64s("velocity_m_s", flat(&p.velocity_m_s));
+        s.put_f64s("omega_rad_s", flat(&p.omega_rad_s));
+        s.put_f64s(
+            "orientation_ijkw",
+            p.orientation.iter().flat_map(|q| q.coords.iter().copied()).collect(),
+        );
+        if let Some(h) = p.contacts.history() {
+            s.put_u32s("contact_pairs", h.pairs.iter().flatten().copied().collect());
+            s.put_f64s("contact_xi_m", flat(&h.xi));
+            s.put_f64s("contact_wall_xi_m", flat(&h.wall_xi));
+            s.put_f64s("contact_ref_pos_m", flat(&h.ref_pos));
+            s.put_f64s("contact_force_n", flat(&h.force));
+            s.put_f64s("contact_torque_n_m", flat(&h.torque));
+            s.put_scalar("contact_walls", h.n_walls as f64);
+            s.put_scalar("contact_skin_m", h.skin_m);
+            s.put_scalar("contact_rebuilds", h.rebuilds as f64);
+        }
+        Ok(Some(s))
+    }
+
+    fn restore_state(&mut self, mut s: SideState) -> Result<(), CouplerError> {
+        let side = "dem";
+        let n = self.particles.len();
+        if s.take_u32s(side, "ids")? != self.ids {
+            return Err(CouplerError::Checkpoint {
+                path: "(dem side)".into(),
+                detail: "its particle ids differ from this run's (order or content): resume with the run folder's own bed".into(),
+            });
+        }
+        let p = &mut self.particles;
+        p.position_m = vec3s(s.take_f64s(side, "position_m", 3 * n)?);
+        p.velocity_m_s = vec3s(s.take_f64s(side, "velocity_m_s", 3 * n)?);
+        p.omega_rad_s = vec3s(s.take_f64s(side, "omega_rad_s", 3 * n)?);
+        let q = s.take_f64s(side, "orientation_ijkw", 4 * n)?;
+        p.orientation = q
+            .chunks_exact(4)
+            .map(|c| dem::Quat::new_unchecked(nalgebra::Quaternion::new(c[3], c[0], c[1], c[2])))
+            .collect();
+        if s.u32s.contains_key("contact_pairs") {
+            let pairs = s.take_u32s(side, "contact_pairs")?;
+            if pairs.len() % 2 != 0 {
+                return Err(CouplerError::Checkpoint {
+                    path: "(dem side)".into(),
+                    detail: format!("contact_pairs has {} entries, not pairs", pairs.len()),
+                });
+            }
+            let np = pairs.len() / 2;
+            let walls = s.scalar(side, "contact_walls")?;
+            if !(walls >= 0.0 && walls.fract() == 0.0 && walls < 1e6) {
+                return Err(CouplerError::Checkpoint {
+                    path: "(dem side)".into(),
+                    detail: format!("contact_walls = {walls} is not a wall count"),
+                });
+            }
+            let nw = walls as usize;
+            let h = dem::ContactHistory {
+                pairs: pairs.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+                xi: vec3s(s.take_f64s(side, "contact_xi_m", 3 * np)?),
+                wall_xi: vec3s(s.take_f64s(side, "contact_wall_xi_m", 3 * n * nw)?),
+                n_walls: nw,
+                skin_m: s.scalar(side, "contact_skin_m")?,
+                ref_pos: vec3s(s.take_f64s(side, "contact_ref_pos_m", 3 * n)?),
+                force: vec3s(s.take_f64s(side, "contact_force_n", 3 * n)?),
+                torque: vec3s(s.take_f64s(side, "contact_torque_n_m", 3 * n)?),
+                rebuilds: s.scalar(side, "contact_rebuilds")? as u64,
+            };
+            p.restore_contacts(h)?;
+        } else {
+            p.contacts.invalidate();
+        }
+        Ok(())
+    }
+
     fn advance(
         &mut self,
         ctl: &StepControl,
@@ -298,6 +376,16 @@ impl DemBackend for DemAdapter {
         };
         Ok((kin, self.occ_msg.clone(), diag))
     }
+}
+
+/// Vectors as a flat x, y, z array.
+fn flat(v: &[Vec3]) -> Vec<f64> {
+    v.iter().flat_map(|x| [x.x, x.y, x.z]).collect()
+}
+
+/// A flat x, y, z array as vectors (the length is checked by the caller).
+fn vec3s(v: Vec<f64>) -> Vec<Vec3> {
+    v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
 #[cfg(test)]

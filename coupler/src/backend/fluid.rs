@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use fluid::{BoundaryKind, FaceField, FluidSolver, FluidState, ForceField};
 
-use super::{ExchangeReport, FluidBackend, GridDescription, ParticleProperties, check_len};
+use super::{
+    ExchangeReport, FluidBackend, GridDescription, ParticleProperties, SideState, check_len,
+};
 use crate::CouplerError;
 use crate::exchange::{
     Exchange, FaceAccel, FieldLayout, Handover, LoadReference, ParticleView, hydro_loads,
@@ -446,6 +448,46 @@ impl FluidBackend for FluidAdapter {
             }
         }
         Ok(self.report(kin.step, r, t0))
+    }
+
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        let mut s = SideState::default();
+        let st = &self.state;
+        for (a, name) in ["x", "y", "z"].iter().enumerate() {
+            s.put_f64s(&format!("velocity_{name}_m_s"), st.velocity_m_s.c[a].clone());
+            s.put_f64s(&format!("force_{name}_n_m3"), self.force.c[a].clone());
+        }
+        s.put_f64s("pressure_pa", st.pressure_pa.clone());
+        s.put_f64s("pressure_prev_pa", st.pressure_prev_pa.clone());
+        s.put_f64s("density_kg_m3", st.density_kg_m3.clone());
+        s.put_f64s("reaction_n", self.reaction_n.clone());
+        s.put_f64s("v_prev_m_s", self.v_prev.clone());
+        s.put_scalar("t_s", st.t_s);
+        s.put_scalar("last_dt_s", self.last_dt_s);
+        Ok(Some(s))
+    }
+
+    fn restore_state(&mut self, mut s: SideState) -> Result<(), CouplerError> {
+        let side = "fluid";
+        for (a, name) in ["x", "y", "z"].iter().enumerate() {
+            let n = self.state.velocity_m_s.c[a].len();
+            self.state.velocity_m_s.c[a] = s.take_f64s(side, &format!("velocity_{name}_m_s"), n)?;
+            self.force.c[a] = s.take_f64s(side, &format!("force_{name}_n_m3"), n)?;
+        }
+        let n = self.state.pressure_pa.len();
+        self.state.pressure_pa = s.take_f64s(side, "pressure_pa", n)?;
+        self.state.pressure_prev_pa = s.take_f64s(side, "pressure_prev_pa", n)?;
+        self.state.density_kg_m3 = s.take_f64s(side, "density_kg_m3", n)?;
+        self.reaction_n = s.take_f64s(side, "reaction_n", self.reaction_n.len())?;
+        let v_prev = s.f64s.get("v_prev_m_s").map_or(0, Vec::len);
+        if v_prev != 0 {
+            self.v_prev = s.take_f64s(side, "v_prev_m_s", self.reaction_n.len())?;
+        }
+        self.state.t_s = s.scalar(side, "t_s")?;
+        self.last_dt_s = s.scalar(side, "last_dt_s")?;
+        let f = &self.force.c;
+        self.exchange.restore_force_support([&f[0], &f[1], &f[2]]);
+        Ok(())
     }
 
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {

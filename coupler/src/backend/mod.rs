@@ -23,6 +23,7 @@ pub mod fluid;
 pub mod prescribed;
 
 use crate::CouplerError;
+pub use crate::checkpoint::SideState;
 pub use crate::schema::handshake::{ExchangeReport, GridDescription, ParticleProperties};
 use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
@@ -55,6 +56,16 @@ pub trait FluidBackend: Send {
     /// The current fluid state (velocity, pressure, ρ̄), for the run's outputs; `step` is the
     /// number of steps taken.
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError>;
+    /// The state this side keeps across steps, for a checkpoint (`None`: this backend cannot
+    /// checkpoint, and the run writes none).
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        Ok(None)
+    }
+    /// Restores a state [`FluidBackend::save_state`] returned; called right after
+    /// [`FluidBackend::start`] with the restored particles, it overrides what `start` set.
+    fn restore_state(&mut self, _state: SideState) -> Result<(), CouplerError> {
+        Err(no_restore("fluid"))
+    }
 }
 
 /// The DEM side of a coupled run.
@@ -73,6 +84,23 @@ pub trait DemBackend: Send {
         ctl: &StepControl,
         loads: &HydroLoads,
     ) -> Result<(ParticleKinematics, Occupancy, DemDiagnostics), CouplerError>;
+    /// The state this side keeps across steps, for a checkpoint (`None`: this backend cannot
+    /// checkpoint, and the run writes none).
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        Ok(None)
+    }
+    /// Restores a state [`DemBackend::save_state`] returned; called before
+    /// [`DemBackend::start`], so the start reports the restored particles.
+    fn restore_state(&mut self, _state: SideState) -> Result<(), CouplerError> {
+        Err(no_restore("dem"))
+    }
+}
+
+fn no_restore(side: &str) -> CouplerError {
+    CouplerError::Checkpoint {
+        path: format!("({side} side)"),
+        detail: "this backend cannot restore a saved state (checkpoints need the built-in backends in thread or in-process mode)".into(),
+    }
 }
 
 impl<T: FluidBackend + ?Sized> FluidBackend for Box<T> {
@@ -103,6 +131,12 @@ impl<T: FluidBackend + ?Sized> FluidBackend for Box<T> {
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
         (**self).snapshot(step)
     }
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        (**self).save_state()
+    }
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        (**self).restore_state(state)
+    }
 }
 
 impl<T: DemBackend + ?Sized> DemBackend for Box<T> {
@@ -121,6 +155,12 @@ impl<T: DemBackend + ?Sized> DemBackend for Box<T> {
         loads: &HydroLoads,
     ) -> Result<(ParticleKinematics, Occupancy, DemDiagnostics), CouplerError> {
         (**self).advance(ctl, loads)
+    }
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        (**self).save_state()
+    }
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        (**self).restore_state(state)
     }
 }
 

@@ -105,6 +105,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                 mode: Some(*mode),
                 handover: crate::exchange::Handover::Overwrite,
                 write_summary: false,
+                resume: None,
             };
             let (t0, cpu0) = (Instant::now(), cpu_seconds());
             let summary = crate::driver::run(&scene, &opts, &mut silent)?;

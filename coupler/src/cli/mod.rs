@@ -56,6 +56,12 @@ pub enum Command {
         /// `in-process` (both on the driver's thread).
         #[arg(long, value_enum, value_name = "MODE")]
         mode: Option<ModeArg>,
+        /// Continue the run in DIR from its checkpoint (DIR/checkpoint.bin, written every
+        /// `output.checkpoint_every_wall_s` and at the end), bitwise as if it had not stopped.
+        /// The scene is the one saved in the checkpoint; the outputs continue in DIR and the
+        /// log goes to a new segment, DIR/run-partN-from-step-S.mcap.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "out"])]
+        resume: Option<PathBuf>,
     },
     /// Benchmarks that compare configurations in one run (ratios, not absolute times).
     #[command(subcommand)]
@@ -320,13 +326,16 @@ pub fn main() -> ExitCode {
 /// Runs one parsed command.
 pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
     match cli.command {
-        Command::Run { scene, out, quiet, mode } => {
+        Command::Run { scene, out, quiet, mode, resume } => {
             let mode = mode.map(|m| match m {
                 ModeArg::Thread => crate::transport::Mode::Thread,
                 ModeArg::Process => crate::transport::Mode::Process,
                 ModeArg::InProcess => crate::transport::Mode::InProcess,
             });
-            run::run(&scene, out.as_deref(), quiet, mode)
+            match resume {
+                Some(dir) => run::resume(&dir, quiet, mode),
+                None => run::run(&scene, out.as_deref(), quiet, mode),
+            }
         }
         Command::Bench(BenchCommand::Transport { steps, repeats, json }) => {
             bench::transport(steps, repeats, json)

@@ -69,11 +69,63 @@ pub(super) fn run(
         stages.push(bed_stage(&loaded, &dir, &mut progress)?);
     }
     if loaded.scene.physics.fluid {
-        stages.push(coupled_stage(&loaded, &dir, mode, &mut progress)?);
+        stages.push(coupled_stage(&loaded, &dir, mode, None, &mut progress)?);
     }
+    finish(&loaded, &dir, started, &stages)
+}
 
+/// `cosim run --resume DIR`: the coupled stage again, from DIR/checkpoint.bin.
+pub(super) fn resume(
+    dir: &Path,
+    quiet: bool,
+    mode: Option<crate::transport::Mode>,
+) -> Result<Outcome, CouplerError> {
+    let started = Instant::now();
+    let path = dir.join(crate::checkpoint::FILE_NAME);
+    if !path.is_file() {
+        return Err(CouplerError::Checkpoint {
+            path: path.display().to_string(),
+            detail: format!(
+                "not found: {} holds no checkpoint (the run wrote none: output.checkpoint_every_wall_s = 0, a process-mode run, or it stopped before the first one); start it again with `cosim run`",
+                dir.display()
+            ),
+        });
+    }
+    let ckpt = crate::checkpoint::Checkpoint::read(&path)?;
+    let h = &ckpt.header;
+    let loaded = scene::from_text(
+        &h.scene_text,
+        scene::SceneOrigin::File(dir.join("scene.toml")),
+        Path::new(&h.scene_base_dir),
+    )?;
+    let mode = mode.or(match h.mode.as_str() {
+        "in-process" => Some(crate::transport::Mode::InProcess),
+        _ => Some(crate::transport::Mode::Thread),
+    });
+    println!(
+        "cosim {}: resuming {} in {} from step {} (t = {} s; checkpoint written by cosim {})",
+        env!("CARGO_PKG_VERSION"),
+        h.scene,
+        dir.display(),
+        h.step,
+        h.t_s,
+        h.cosim_version
+    );
+    let mut progress =
+        Progress::new(if quiet { ProgressMode::Silent } else { ProgressMode::auto() });
+    let stages = vec![coupled_stage(&loaded, dir, mode, Some(Box::new(ckpt)), &mut progress)?];
+    finish(&loaded, dir, started, &stages)
+}
+
+/// Prints the stage lines and writes DIR/summary.json.
+fn finish(
+    loaded: &LoadedScene,
+    dir: &Path,
+    started: Instant,
+    stages: &[StageReport],
+) -> Result<Outcome, CouplerError> {
     let wall_s = started.elapsed().as_secs_f64();
-    for s in &stages {
+    for s in stages {
         match s.status {
             StageStatus::Done => println!(
                 "stage {:<8} done: {} steps, {:.4} s simulated, {:.1} s wall",
@@ -89,7 +141,7 @@ pub(super) fn run(
         "wall_s": wall_s,
         "threads": rayon::current_num_threads(),
         "stages": stages,
-        "scene_summary": SceneSummary::of(&loaded),
+        "scene_summary": SceneSummary::of(loaded),
     });
     let path = dir.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| CouplerError::Encode {
@@ -161,18 +213,18 @@ pub(super) fn bed_stage(
 /// The coupled fluid–DEM run.
 fn coupled_stage(
     l: &LoadedScene,
-    _dir: &Path,
+    dir: &Path,
     mode: Option<crate::transport::Mode>,
+    resume: Option<Box<crate::checkpoint::Checkpoint>>,
     progress: &mut dyn ProgressSink,
 ) -> Result<StageReport, CouplerError> {
-    // >>> CALL SITE of the coupling driver (issue 5, `coupler::driver`): run the coupled
-    // stage of `l` into `_dir` (run.mcap per l.scene.recording), reporting through
-    // `progress`, starting from DIR/bed.csv when the scene generated a bed.
+    // The particles start from DIR/bed.csv when the scene generated a bed.
     let opts = crate::driver::RunOptions {
-        out_dir: _dir.to_path_buf(),
+        out_dir: dir.to_path_buf(),
         mode,
         handover: crate::exchange::Handover::Overwrite,
         write_summary: false,
+        resume,
     };
     let s = crate::driver::run(l, &opts, progress)?;
     Ok(StageReport {

@@ -112,6 +112,32 @@ impl CentroidSeries {
         Ok(())
     }
 
+    /// The samples: times, s, and the row-major (sample, class) centroids, m.
+    pub fn samples(&self) -> (&[f64], &[f64]) {
+        (&self.t_s, &self.centroid_m)
+    }
+
+    /// Replaces the samples by saved ones (a resumed run); errors if the rows do not match the
+    /// classes or the times are not in order.
+    pub fn restore(&mut self, t_s: Vec<f64>, centroid_m: Vec<f64>) -> Result<(), CouplerError> {
+        let ordered = t_s.windows(2).all(|w| w[0] <= w[1]);
+        if centroid_m.len() != t_s.len() * self.classes.len() || !ordered {
+            return Err(CouplerError::InvalidInput {
+                what: "saved centroid series".into(),
+                detail: format!(
+                    "{} values for {} samples of {} classes{}: the checkpoint is of another scene",
+                    centroid_m.len(),
+                    t_s.len(),
+                    self.classes.len(),
+                    if ordered { "" } else { ", times out of order" }
+                ),
+            });
+        }
+        self.t_s = t_s;
+        self.centroid_m = centroid_m;
+        Ok(())
+    }
+
     /// CSV header: `t_s,ybar_m_d5.0mm,…` (one column per class, labelled by its diameter).
     fn header(&self) -> String {
         let mut h = String::from("t_s");

@@ -30,7 +30,7 @@ use std::path::Path;
 use crate::CouplerError;
 
 pub use centroid::CentroidSeries;
-pub use run_outputs::{OutputOptions, RunOutputs};
+pub use run_outputs::{OutputOptions, OutputsState, RunOutputs};
 pub use snapshot::{Snapshot, SnapshotOptions, write_side_view};
 pub use stress::{FilterAxes, StressFilter};
 pub use vtk::{FluidFields, VtkSeries};

@@ -54,6 +54,27 @@ impl Default for OutputOptions {
     }
 }
 
+/// The schedule and series of a run's output writers, for a checkpoint: a resumed run picks up
+/// the centroid series, the next snapshot and stress-map times, the figure list and the VTK
+/// time series where the checkpoint left them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OutputsState {
+    /// Centroid sample times, s.
+    pub centroid_t_s: Vec<f64>,
+    /// Centroid samples, row-major (sample, class), m.
+    pub centroid_m: Vec<f64>,
+    /// Time of the next side-view snapshot, s.
+    pub next_snapshot_s: f64,
+    /// Time of the next stress map, s.
+    pub next_stress_s: f64,
+    /// Figure files written so far.
+    pub written: Vec<PathBuf>,
+    /// VTK fluid series (time, file name in `vtk/`).
+    pub vtk_fluid: Vec<(f64, String)>,
+    /// VTK particle series (time, file name in `vtk/`).
+    pub vtk_particles: Vec<(f64, String)>,
+}
+
 /// The writers of one run and their schedule.
 #[derive(Debug)]
 pub struct RunOutputs {
@@ -205,6 +226,36 @@ impl RunOutputs {
         Ok(())
     }
 
+    /// The writers' schedule and series now (see [`OutputsState`]).
+    pub fn state(&self) -> OutputsState {
+        let (centroid_t_s, centroid_m) = self.centroids.samples();
+        let (vtk_fluid, vtk_particles) = match &self.vtk {
+            Some(v) => v.entries(),
+            None => (Vec::new(), Vec::new()),
+        };
+        OutputsState {
+            centroid_t_s: centroid_t_s.to_vec(),
+            centroid_m: centroid_m.to_vec(),
+            next_snapshot_s: self.next_snapshot_s,
+            next_stress_s: self.next_stress_s,
+            written: self.written.clone(),
+            vtk_fluid,
+            vtk_particles,
+        }
+    }
+
+    /// Continues from a saved [`OutputsState`] (a resumed run).
+    pub fn restore(&mut self, s: OutputsState) -> Result<(), CouplerError> {
+        self.centroids.restore(s.centroid_t_s, s.centroid_m)?;
+        self.next_snapshot_s = s.next_snapshot_s;
+        self.next_stress_s = s.next_stress_s;
+        self.written = s.written;
+        if let Some(v) = self.vtk.as_mut() {
+            v.restore(s.vtk_fluid, s.vtk_particles);
+        }
+        Ok(())
+    }
+
     /// Writes the centroid CSV and PNG; returns every figure file written by the run.
     pub fn finish(&mut self) -> Result<Vec<PathBuf>, CouplerError> {
         if !self.centroids.is_empty() {
@@ -217,8 +268,11 @@ impl RunOutputs {
                 1000,
                 650,
             )?;
-            self.written.push(csv);
-            self.written.push(png);
+            for f in [csv, png] {
+                if !self.written.contains(&f) {
+                    self.written.push(f);
+                }
+            }
         }
         Ok(self.written.clone())
     }

@@ -146,6 +146,19 @@ impl VtkSeries {
         self.text.push_str("\n        </DataArray>\n");
     }
 
+    /// The fluid and particle series so far: (time, file name) each.
+    #[allow(clippy::type_complexity)]
+    pub fn entries(&self) -> (Vec<(f64, String)>, Vec<(f64, String)>) {
+        (self.fluid.entries.clone(), self.particles.entries.clone())
+    }
+
+    /// Continues saved series (a resumed run): the next files are numbered after them, and the
+    /// .pvd files are rewritten from them at the next write.
+    pub fn restore(&mut self, fluid: Vec<(f64, String)>, particles: Vec<(f64, String)>) {
+        self.fluid.entries = fluid;
+        self.particles.entries = particles;
+    }
+
     /// Writes `fluid_<n>.vti` (cell data: velocity_m_s, pressure_pa, density_kg_m3 and, if
     /// given, occupancy) at time `t_s` and rewrites `fluid.pvd`; returns the file's path.
     pub fn write_fluid(

@@ -548,11 +548,23 @@ pub struct SideBackend {
     pub process: Option<Vec<String>>,
 }
 
-/// Output folder.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+/// Output folder and checkpoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Output {
     /// Output folder, relative to the current folder; `cosim run --out` overrides it.
     /// Default: "runs/<name>".
     pub dir: Option<String>,
+    /// Write the run's whole state to DIR/checkpoint.bin every this much wall time, s, and at
+    /// the end (0 = never); `cosim run --resume DIR` continues a killed run from it, bitwise as
+    /// if it had not stopped. Default 600.
+    pub checkpoint_every_wall_s: f64,
+    /// Also write it every this many coupling steps (0 = never). Default 0.
+    pub checkpoint_every_steps: u64,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self { dir: None, checkpoint_every_wall_s: 600.0, checkpoint_every_steps: 0 }
+    }
 }

@@ -398,6 +398,13 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
             );
         }
     }
+    let every = s.output.checkpoint_every_wall_s;
+    if !(every.is_finite() && every >= 0.0) {
+        c.err(
+            "output.checkpoint_every_wall_s",
+            format!("= {every}; give the wall time between checkpoints in s (≥ 0; 0 = never)"),
+        );
+    }
     if s.output.dir.as_deref() == Some("") {
         c.err("output.dir", "is empty; give a folder or leave the key out for runs/<name>");
     }

@@ -12,7 +12,7 @@ use crossbeam_channel::{Receiver, Sender, bounded};
 
 use crate::CouplerError;
 use crate::backend::{
-    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
+    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties, SideState,
 };
 use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
@@ -24,22 +24,30 @@ enum FluidRequest {
     Advance(StepControl),
     Exchange(Box<(ParticleKinematics, Occupancy)>),
     Snapshot(u64),
+    SaveState,
+    RestoreState(Box<SideState>),
 }
 
 enum FluidReply {
     Exchanged(ExchangeReport),
     Advanced(Box<(HydroLoads, FluidDiagnostics)>),
     Snapshot(Box<FluidSnapshot>),
+    State(Option<Box<SideState>>),
+    Restored,
 }
 
 enum DemRequest {
     Start(GridDescription),
     Advance(Box<(StepControl, HydroLoads)>),
+    SaveState,
+    RestoreState(Box<SideState>),
 }
 
 enum DemReply {
     Started(Box<(ParticleKinematics, Occupancy)>),
     Advanced(Box<(ParticleKinematics, Occupancy, DemDiagnostics)>),
+    State(Option<Box<SideState>>),
+    Restored,
 }
 
 fn gone(side: &str, step: u64) -> CouplerError {
@@ -89,6 +97,12 @@ impl FluidThread {
                         }
                         FluidRequest::Snapshot(step) => {
                             backend.snapshot(step).map(|x| FluidReply::Snapshot(Box::new(x)))
+                        }
+                        FluidRequest::SaveState => {
+                            backend.save_state().map(|x| FluidReply::State(x.map(Box::new)))
+                        }
+                        FluidRequest::RestoreState(b) => {
+                            backend.restore_state(*b).map(|()| FluidReply::Restored)
                         }
                     };
                     if rep_tx.send(r).is_err() {
@@ -165,6 +179,20 @@ impl FluidBackend for FluidThread {
             _ => Err(unexpected("fluid", self.step)),
         }
     }
+
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        match self.call(FluidRequest::SaveState)? {
+            FluidReply::State(b) => Ok(b.map(|b| *b)),
+            _ => Err(unexpected("fluid", self.step)),
+        }
+    }
+
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        match self.call(FluidRequest::RestoreState(Box::new(state)))? {
+            FluidReply::Restored => Ok(()),
+            _ => Err(unexpected("fluid", self.step)),
+        }
+    }
 }
 
 /// The DEM side on its own thread.
@@ -192,6 +220,12 @@ impl DemThread {
                         }
                         DemRequest::Advance(b) => {
                             backend.advance(&b.0, &b.1).map(|x| DemReply::Advanced(Box::new(x)))
+                        }
+                        DemRequest::SaveState => {
+                            backend.save_state().map(|x| DemReply::State(x.map(Box::new)))
+                        }
+                        DemRequest::RestoreState(b) => {
+                            backend.restore_state(*b).map(|()| DemReply::Restored)
                         }
                     };
                     if rep_tx.send(r).is_err() {
@@ -234,7 +268,7 @@ impl DemBackend for DemThread {
     ) -> Result<(ParticleKinematics, Occupancy), CouplerError> {
         match self.call(DemRequest::Start(grid.clone()))? {
             DemReply::Started(b) => Ok(*b),
-            DemReply::Advanced(_) => Err(unexpected("dem", 0)),
+            _ => Err(unexpected("dem", 0)),
         }
     }
 
@@ -246,7 +280,21 @@ impl DemBackend for DemThread {
         self.step = ctl.step;
         match self.call(DemRequest::Advance(Box::new((ctl.clone(), loads.clone()))))? {
             DemReply::Advanced(b) => Ok(*b),
-            DemReply::Started(_) => Err(unexpected("dem", ctl.step)),
+            _ => Err(unexpected("dem", ctl.step)),
+        }
+    }
+
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        match self.call(DemRequest::SaveState)? {
+            DemReply::State(b) => Ok(b.map(|b| *b)),
+            _ => Err(unexpected("dem", self.step)),
+        }
+    }
+
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        match self.call(DemRequest::RestoreState(Box::new(state)))? {
+            DemReply::Restored => Ok(()),
+            _ => Err(unexpected("dem", self.step)),
         }
     }
 }

@@ -1,0 +1,194 @@
+//! Checkpoint and resume are exact: a coupled run (LES, oscillatory forcing, rotating spheres
+//! settling into contact with the floor and each other) saved at step 12 and resumed in fresh
+//! backends reaches step 24 with every fluid and DEM array bitwise equal to the run that went
+//! straight through — in-process and with each side on its own thread. Expected: zero
+//! differing values (the state is deterministic; a checkpoint that missed any of it, e.g. the
+//! contact springs or the last contact forces of velocity Verlet, shows here as a difference).
+
+use coupler::backend::build::{build_dem, build_fluid, setup_from_scene};
+use coupler::backend::{DemBackend, FluidBackend, SideState};
+use coupler::checkpoint::{Checkpoint, CheckpointHeader};
+use coupler::driver::Coupling;
+use coupler::exchange::Handover;
+use coupler::scene::types::ParticleSpec;
+use coupler::transport::threads::{DemThread, FluidThread};
+
+const SCENE: &str = r#"name = "restart"
+[physics]
+fluid = true
+turbulence = true
+rotation = true
+contacts = true
+oscillatory = true
+gravity = true
+recording = false
+[domain]
+cell_size_m = 0.00125
+cells = [24, 24, 16]
+[domain.boundary]
+x_min = "periodic"
+x_max = "periodic"
+y_min = "no_slip"
+y_max = "free_slip"
+z_min = "periodic"
+z_max = "periodic"
+[forcing.oscillatory]
+period_s = 1.0
+velocity_amplitude_m_s = 0.2
+[coupling]
+duration_s = 1.0
+"#;
+
+/// Two layers of 5 mm spheres a hair above the floor, each upper sphere a hair above a lower
+/// one: they touch the floor and each other within a few steps.
+fn particles() -> Vec<ParticleSpec> {
+    let mut out = Vec::new();
+    let d = 0.005;
+    for layer in 0..2 {
+        for i in 0..5 {
+            for k in 0..3 {
+                out.push(ParticleSpec {
+                    id: out.len() as u32 + 1,
+                    diameter_m: d,
+                    density_kg_m3: 1318.0,
+                    position_m: [
+                        0.003 + i as f64 * 0.0058,
+                        0.00252 + layer as f64 * 0.00503,
+                        0.0035 + k as f64 * 0.0065,
+                    ],
+                    velocity_m_s: [0.0; 3],
+                    angular_velocity_rad_s: [0.0; 3],
+                });
+            }
+        }
+    }
+    out
+}
+
+type Sides = (Box<dyn FluidBackend>, Box<dyn DemBackend>);
+
+fn sides(threads: bool) -> Sides {
+    let dir = std::env::temp_dir();
+    let loaded = coupler::scene::from_text(SCENE, coupler::scene::SceneOrigin::Text, &dir)
+        .expect("scene is valid");
+    let (setup, _) = setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup");
+    let f = build_fluid(&setup).expect("fluid");
+    let d = build_dem(&setup).expect("dem");
+    if threads {
+        (
+            Box::new(FluidThread::spawn(f).expect("thread")),
+            Box::new(DemThread::spawn(d).expect("thread")),
+        )
+    } else {
+        (Box::new(f), Box::new(d))
+    }
+}
+
+fn opts() -> coupler::driver::StepOptions {
+    let dir = std::env::temp_dir();
+    let loaded = coupler::scene::from_text(SCENE, coupler::scene::SceneOrigin::Text, &dir)
+        .expect("scene is valid");
+    setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup").1
+}
+
+fn steps(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>, n: u64) {
+    for _ in 0..n {
+        let dt = c.next_dt(1.0).expect("dt");
+        c.step(dt).expect("step");
+    }
+}
+
+fn checkpoint(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>) -> Checkpoint {
+    let (fluid, dem) = c.save_sides().expect("saves").expect("built-in sides save");
+    let header = CheckpointHeader {
+        cosim_version: String::new(),
+        schema_version: String::new(),
+        scene: "restart".into(),
+        scene_text: SCENE.into(),
+        scene_base_dir: String::new(),
+        mode: String::new(),
+        handover: "overwrite".into(),
+        step: c.steps(),
+        t_s: c.t_s(),
+        stable_dt_s: c.stable_dt_s(),
+        substeps_total: c.substeps_total(),
+        wall_s: 0.0,
+        totals: c.totals().clone(),
+        outputs: None,
+        logs: Vec::new(),
+    };
+    Checkpoint { header, fluid, dem }
+}
+
+/// Names and counts of the values that differ between two side states (bitwise).
+fn differences(a: &SideState, b: &SideState) -> Vec<String> {
+    let mut out = Vec::new();
+    for (k, x) in &a.f64s {
+        match b.f64s.get(k) {
+            Some(y) if x.len() == y.len() => {
+                let n = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
+                if n > 0 {
+                    out.push(format!("{k}: {n} of {} differ", x.len()));
+                }
+            }
+            _ => out.push(format!("{k}: missing or resized")),
+        }
+    }
+    for (k, x) in &a.scalars {
+        if b.scalars.get(k).map(|y| y.to_bits()) != Some(x.to_bits()) {
+            out.push(format!("{k}: {x} vs {:?}", b.scalars.get(k)));
+        }
+    }
+    for (k, x) in &a.u32s {
+        if b.u32s.get(k) != Some(x) {
+            out.push(format!("{k} differs"));
+        }
+    }
+    out
+}
+
+fn check(threads: bool) {
+    let (f, d) = sides(threads);
+    let mut straight = Coupling::start(f, d, opts(), None).expect("starts");
+    steps(&mut straight, 12);
+    // Through the file format too: encode, decode.
+    let saved = checkpoint(&mut straight);
+    let saved = Checkpoint::decode(&saved.encode().expect("encodes")).expect("decodes");
+    assert!(
+        saved.dem.f64s.contains_key("contact_force_n"),
+        "the bed must have contact state at the checkpoint"
+    );
+    steps(&mut straight, 12);
+    let end_a = checkpoint(&mut straight);
+
+    let (f, d) = sides(threads);
+    let mut resumed = Coupling::resume(f, d, opts(), None, saved).expect("resumes");
+    assert_eq!(resumed.steps(), 12);
+    steps(&mut resumed, 12);
+    let end_b = checkpoint(&mut resumed);
+
+    assert_eq!(end_a.header.step, end_b.header.step);
+    assert_eq!(end_a.header.t_s.to_bits(), end_b.header.t_s.to_bits());
+    assert_eq!(end_a.header.stable_dt_s.to_bits(), end_b.header.stable_dt_s.to_bits());
+    let mut diff = differences(&end_a.fluid, &end_b.fluid);
+    diff.extend(differences(&end_a.dem, &end_b.dem));
+    let contacts = end_a.dem.u32s.get("contact_pairs").map_or(0, |p| p.len() / 2);
+    let springs = end_a
+        .dem
+        .f64s
+        .get("contact_xi_m")
+        .map_or(0, |x| x.chunks(3).filter(|v| v.iter().any(|c| *c != 0.0)).count());
+    println!("threads: {threads}; at step 24: {contacts} Verlet pairs, {springs} loaded springs");
+    assert!(springs > 0, "the test needs particle–particle contacts with history");
+    assert!(diff.is_empty(), "resumed run differs from the straight one:\n{}", diff.join("\n"));
+}
+
+#[test]
+fn resumed_run_is_bitwise_the_straight_run_in_process() {
+    check(false);
+}
+
+#[test]
+fn resumed_run_is_bitwise_the_straight_run_on_threads() {
+    check(true);
+}
