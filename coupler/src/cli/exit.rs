@@ -34,7 +34,7 @@ pub fn exit_code(result: &Result<Outcome, CouplerError>) -> u8 {
     }
 }
 
-/// Invalid input → 2, everything else (backends, I/O, protocol, recording) → 3.
+/// Invalid input (including a missing or damaged checkpoint) → 2, everything else (backends, I/O, protocol, recording) → 3.
 fn error_code(e: &CouplerError) -> u8 {
     match e {
         CouplerError::SceneInvalid { .. }
@@ -42,7 +42,8 @@ fn error_code(e: &CouplerError) -> u8 {
         | CouplerError::SceneNotFound { .. }
         | CouplerError::UnknownCase { .. }
         | CouplerError::InvalidInput { .. }
-        | CouplerError::LogRead { .. } => USAGE,
+        | CouplerError::LogRead { .. }
+        | CouplerError::Checkpoint { .. } => USAGE,
         _ => RUNTIME,
     }
 }
