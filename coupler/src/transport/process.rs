@@ -15,7 +15,7 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, bounded};
 
 use super::wire::{self, Bulk, Frame};
 use crate::CouplerError;
@@ -30,6 +30,8 @@ use crate::schema::{
 
 /// Lines of a child's stderr kept for error messages.
 const STDERR_TAIL_LINES: usize = 20;
+/// Size asked for each pipe to and from a child, bytes (1 MB: Linux's default pipe-max-size).
+const PIPE_BYTES: usize = 1 << 20;
 
 /// How to start one side as a child process.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,6 +98,8 @@ struct ChildSide {
     program: String,
     child: Child,
     stdin: Option<BufWriter<ChildStdin>>,
+    /// Returns decoded frames' buffers to the reader thread.
+    free: Sender<wire::RawFrame>,
     lines: Receiver<ReadEvent>,
     stderr_tail: Arc<Mutex<VecDeque<String>>>,
     step_timeout: Duration,
@@ -131,17 +135,32 @@ impl ChildSide {
         let mut child = cmd.spawn().map_err(|e| {
             fail(format!("cannot start it: {e} (check the program exists and is executable)"))
         })?;
-        let stdin = child.stdin.take().map(|s| BufWriter::with_capacity(1 << 20, s));
-        let (Some(stdout), Some(stderr)) = (child.stdout.take(), child.stderr.take()) else {
+        let (Some(stdin), Some(stdout), Some(stderr)) =
+            (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
             let _ = child.kill();
-            return Err(fail("its stdout/stderr pipes could not be opened".into()));
+            return Err(fail("its stdin/stdout/stderr pipes could not be opened".into()));
         };
+        // Large pipes: a bulk frame then crosses in a few writes, not one per 64 KB (Linux's
+        // default), each of which would wait for the other side to be scheduled. Best effort:
+        // the kernel caps the size at /proc/sys/fs/pipe-max-size.
+        for size in [PIPE_BYTES, PIPE_BYTES / 4] {
+            let a = rustix::pipe::fcntl_setpipe_size(&stdin, size).is_ok();
+            let b = rustix::pipe::fcntl_setpipe_size(&stdout, size).is_ok();
+            if a && b {
+                break;
+            }
+        }
+        let stdin = Some(BufWriter::with_capacity(1 << 20, stdin));
         let (tx, lines) = bounded(2);
+        // Frames the receiver has decoded come back to the reader, so their buffers (a
+        // megabyte or more for an occupancy) are reused instead of allocated per frame.
+        let (free_tx, free_rx) = bounded::<wire::RawFrame>(4);
         let name = format!("cosim-{side}-reader");
         let reader = std::thread::Builder::new().name(name).spawn(move || {
             let mut r = BufReader::with_capacity(1 << 20, stdout);
             loop {
-                let mut raw = wire::RawFrame::default();
+                let mut raw = free_rx.try_recv().unwrap_or_default();
                 let ev = match wire::read_frame(&mut r, &mut raw) {
                     Ok(true) => ReadEvent::Frame(raw),
                     Ok(false) => ReadEvent::Eof,
@@ -181,6 +200,7 @@ impl ChildSide {
             child,
             stdin,
             lines,
+            free: free_tx,
             stderr_tail,
             step_timeout: timeout(spec.step_timeout_s),
             step: 0,
@@ -274,7 +294,7 @@ impl ChildSide {
             Err(RecvTimeoutError::Disconnected) => ReadEvent::Eof,
         };
         match ev {
-            ReadEvent::Frame(mut raw) => match wire::decode_frame(&mut raw) {
+            ReadEvent::Frame(mut raw) => match self.decode_and_recycle(&mut raw) {
                 Ok(Frame::Error { step, detail }) => {
                     self.step = self.step.max(step);
                     Err(self.error(FaultKind::Backend, format!("it reported: {detail}")))
@@ -304,6 +324,13 @@ impl ChildSide {
                 ))
             }
         }
+    }
+
+    /// Decodes a frame and hands its buffers back to the reader thread.
+    fn decode_and_recycle(&mut self, raw: &mut wire::RawFrame) -> Result<Frame, String> {
+        let f = wire::decode_frame(raw);
+        let _ = self.free.try_send(std::mem::take(raw));
+        f
     }
 
     fn call(&mut self, frame: &Frame) -> Result<Frame, CouplerError> {
