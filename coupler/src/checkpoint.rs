@@ -75,6 +75,46 @@ impl SideState {
     }
 }
 
+impl SideState {
+    /// What differs, bitwise, between this state and `other`: one line per array or scalar
+    /// (its name, and how many of its values differ); empty when they are identical. For
+    /// checking that a resumed run is the run that was not stopped.
+    pub fn differences(&self, other: &SideState) -> Vec<String> {
+        let mut out = Vec::new();
+        let names = |a: &BTreeMap<String, Vec<f64>>, b: &BTreeMap<String, Vec<f64>>| {
+            a.keys().chain(b.keys()).cloned().collect::<std::collections::BTreeSet<_>>()
+        };
+        for k in names(&self.f64s, &other.f64s) {
+            match (self.f64s.get(&k), other.f64s.get(&k)) {
+                (Some(x), Some(y)) if x.len() == y.len() => {
+                    let n = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
+                    if n > 0 {
+                        out.push(format!("{k}: {n} of {} values differ", x.len()));
+                    }
+                }
+                (Some(x), Some(y)) => {
+                    out.push(format!("{k}: {} values against {}", x.len(), y.len()))
+                }
+                _ => out.push(format!("{k}: in one state only")),
+            }
+        }
+        let keys = self.scalars.keys().chain(other.scalars.keys());
+        for k in keys.collect::<std::collections::BTreeSet<_>>() {
+            let (a, b) = (self.scalars.get(k), other.scalars.get(k));
+            if a.map(|v| v.to_bits()) != b.map(|v| v.to_bits()) {
+                out.push(format!("{k}: {a:?} against {b:?}"));
+            }
+        }
+        let keys = self.u32s.keys().chain(other.u32s.keys());
+        for k in keys.collect::<std::collections::BTreeSet<_>>() {
+            if self.u32s.get(k) != other.u32s.get(k) {
+                out.push(format!("{k}: differs"));
+            }
+        }
+        out
+    }
+}
+
 fn missing(side: &str, name: &str) -> CouplerError {
     CouplerError::Checkpoint {
         path: format!("({side} side)"),

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use coupler::checkpoint::{Checkpoint, SideState};
+use coupler::checkpoint::Checkpoint;
 
 const SCENE: &str = r#"name = "resume-bed"
 [physics]
@@ -78,34 +78,6 @@ fn run_to_end(scene: &Path, out: &Path) {
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
-/// Bitwise differences between two side states, by array name.
-fn differences(a: &SideState, b: &SideState) -> Vec<String> {
-    let mut out = Vec::new();
-    for (k, x) in &a.f64s {
-        let y = b.f64s.get(k).map(Vec::as_slice).unwrap_or(&[]);
-        let n = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
-        if n > 0 || x.len() != y.len() {
-            out.push(format!(
-                "{k}: {n} of {} differ (lengths {} and {})",
-                x.len(),
-                x.len(),
-                y.len()
-            ));
-        }
-    }
-    for (k, x) in &a.scalars {
-        if b.scalars.get(k).map(|y| y.to_bits()) != Some(x.to_bits()) {
-            out.push(format!("{k}: {x} vs {:?}", b.scalars.get(k)));
-        }
-    }
-    for (k, x) in &a.u32s {
-        if b.u32s.get(k) != Some(x) {
-            out.push(format!("{k} differs"));
-        }
-    }
-    out
-}
-
 #[test]
 fn a_killed_run_resumes_bitwise() {
     let dir = temp_dir("kill");
@@ -153,8 +125,8 @@ fn a_killed_run_resumes_bitwise() {
     assert_eq!((a.header.step, b.header.step), (STEPS, STEPS));
     assert_eq!(a.header.t_s.to_bits(), b.header.t_s.to_bits());
     assert_eq!(a.header.substeps_total, b.header.substeps_total);
-    let mut diff = differences(&a.fluid, &b.fluid);
-    diff.extend(differences(&a.dem, &b.dem));
+    let mut diff = a.fluid.differences(&b.fluid);
+    diff.extend(a.dem.differences(&b.dem));
     assert!(diff.is_empty(), "resumed run differs:\n{}", diff.join("\n"));
     let centroids = |d: &Path| std::fs::read(d.join("figures/centroids.csv")).expect("centroids");
     assert_eq!(centroids(&straight), centroids(&killed), "centroid series differ");

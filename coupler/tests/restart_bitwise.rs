@@ -6,7 +6,7 @@
 //! contact springs or the last contact forces of velocity Verlet, shows here as a difference).
 
 use coupler::backend::build::{build_dem, build_fluid, setup_from_scene};
-use coupler::backend::{DemBackend, FluidBackend, SideState};
+use coupler::backend::{DemBackend, FluidBackend};
 use coupler::checkpoint::{Checkpoint, CheckpointHeader};
 use coupler::driver::Coupling;
 use coupler::exchange::Handover;
@@ -120,33 +120,6 @@ fn checkpoint(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>) -> C
     Checkpoint { header, fluid, dem }
 }
 
-/// Names and counts of the values that differ between two side states (bitwise).
-fn differences(a: &SideState, b: &SideState) -> Vec<String> {
-    let mut out = Vec::new();
-    for (k, x) in &a.f64s {
-        match b.f64s.get(k) {
-            Some(y) if x.len() == y.len() => {
-                let n = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
-                if n > 0 {
-                    out.push(format!("{k}: {n} of {} differ", x.len()));
-                }
-            }
-            _ => out.push(format!("{k}: missing or resized")),
-        }
-    }
-    for (k, x) in &a.scalars {
-        if b.scalars.get(k).map(|y| y.to_bits()) != Some(x.to_bits()) {
-            out.push(format!("{k}: {x} vs {:?}", b.scalars.get(k)));
-        }
-    }
-    for (k, x) in &a.u32s {
-        if b.u32s.get(k) != Some(x) {
-            out.push(format!("{k} differs"));
-        }
-    }
-    out
-}
-
 fn check(threads: bool) {
     let (f, d) = sides(threads);
     let mut straight = Coupling::start(f, d, opts(), None).expect("starts");
@@ -170,8 +143,8 @@ fn check(threads: bool) {
     assert_eq!(end_a.header.step, end_b.header.step);
     assert_eq!(end_a.header.t_s.to_bits(), end_b.header.t_s.to_bits());
     assert_eq!(end_a.header.stable_dt_s.to_bits(), end_b.header.stable_dt_s.to_bits());
-    let mut diff = differences(&end_a.fluid, &end_b.fluid);
-    diff.extend(differences(&end_a.dem, &end_b.dem));
+    let mut diff = end_a.fluid.differences(&end_b.fluid);
+    diff.extend(end_a.dem.differences(&end_b.dem));
     let contacts = end_a.dem.u32s.get("contact_pairs").map_or(0, |p| p.len() / 2);
     let springs = end_a
         .dem
