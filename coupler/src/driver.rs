@@ -193,7 +193,7 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     }
 
     /// Both sides' state for a checkpoint; `None` when a side cannot save its state (an
-    /// external or process backend).
+    /// external backend that offers no checkpoints).
     pub fn save_sides(
         &mut self,
     ) -> Result<Option<(crate::checkpoint::SideState, crate::checkpoint::SideState)>, CouplerError>
@@ -638,7 +638,7 @@ impl CheckpointPlan {
             return Ok(());
         }
         let Some((fluid, dem)) = c.save_sides()? else {
-            let why = "off: a side runs as a process or external backend, which cannot save its state (use --mode thread or in-process)";
+            let why = "off: a side cannot save its state (an external backend whose `welcome` offers no checkpoints)";
             progress.note(&format!("[checkpoint] {why}"));
             self.unavailable = Some(why.into());
             return Ok(());

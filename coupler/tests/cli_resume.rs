@@ -80,7 +80,21 @@ fn run_to_end(scene: &Path, out: &Path) {
 
 #[test]
 fn a_killed_run_resumes_bitwise() {
-    let dir = temp_dir("kill");
+    kill_and_resume("kill", &[]);
+}
+
+/// The same in process mode (each side a `cosim worker` child, saving and restoring its state
+/// through the protocol's `save_state` / `restore_state`), against the straight thread-mode
+/// run: thread and process mode are bitwise the same too.
+#[test]
+fn a_killed_process_mode_run_resumes_bitwise() {
+    kill_and_resume("kill-process", &["--mode", "process"]);
+}
+
+/// Runs the scene straight (thread mode), and again with `mode` until its first checkpoint,
+/// kills that, resumes it with `mode`, and compares.
+fn kill_and_resume(name: &str, mode: &[&str]) {
+    let dir = temp_dir(name);
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, SCENE).expect("scene");
     let (straight, killed) = (dir.join("straight"), dir.join("killed"));
@@ -93,6 +107,7 @@ fn a_killed_run_resumes_bitwise() {
         .arg("--out")
         .arg(&killed)
         .arg("--quiet")
+        .args(mode)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -113,8 +128,14 @@ fn a_killed_run_resumes_bitwise() {
     println!("killed after the checkpoint of step {}", at.header.step);
     assert!(killed.join("run.mcap").is_file());
 
-    let o =
-        cosim().arg("run").arg("--resume").arg(&killed).arg("--quiet").output().expect("resumes");
+    let o = cosim()
+        .arg("run")
+        .arg("--resume")
+        .arg(&killed)
+        .arg("--quiet")
+        .args(mode)
+        .output()
+        .expect("resumes");
     let stdout = String::from_utf8_lossy(&o.stdout);
     println!("{stdout}");
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));

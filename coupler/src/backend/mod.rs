@@ -99,7 +99,7 @@ pub trait DemBackend: Send {
 fn no_restore(side: &str) -> CouplerError {
     CouplerError::Checkpoint {
         path: format!("({side} side)"),
-        detail: "this backend cannot restore a saved state (checkpoints need the built-in backends in thread or in-process mode)".into(),
+        detail: "this backend cannot restore a saved state (it offers no checkpoints)".into(),
     }
 }
 

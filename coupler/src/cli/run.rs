@@ -86,7 +86,7 @@ pub(super) fn resume(
         return Err(CouplerError::Checkpoint {
             path: path.display().to_string(),
             detail: format!(
-                "not found: {} holds no checkpoint (the run wrote none: output.checkpoint_every_wall_s = 0, a process-mode run, or it stopped before the first one); start it again with `cosim run`",
+                "not found: {} holds no checkpoint (the run wrote none: output.checkpoint_every_wall_s = 0, a side that offers no checkpoints, or it stopped before the first one); start it again with `cosim run`",
                 dir.display()
             ),
         });
@@ -98,10 +98,11 @@ pub(super) fn resume(
         scene::SceneOrigin::File(dir.join("scene.toml")),
         Path::new(&h.scene_base_dir),
     )?;
-    let mode = mode.or(match h.mode.as_str() {
-        "in-process" => Some(crate::transport::Mode::InProcess),
-        _ => Some(crate::transport::Mode::Thread),
-    });
+    // The saved run's transport unless told otherwise (any of them resumes bitwise).
+    use crate::transport::Mode;
+    let saved =
+        [Mode::InProcess, Mode::Thread, Mode::Process].into_iter().find(|m| m.name() == h.mode);
+    let mode = mode.or(saved);
     println!(
         "cosim {}: resuming {} in {} from step {} (t = {} s; checkpoint written by cosim {})",
         env!("CARGO_PKG_VERSION"),

@@ -11,6 +11,7 @@ pub mod foxglove;
 pub mod handshake;
 pub mod messages;
 pub mod real;
+pub mod saved;
 pub mod snapshot;
 pub mod sparse;
 

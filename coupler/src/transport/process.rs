@@ -20,7 +20,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, bounded};
 use super::wire::{self, Bulk, Frame};
 use crate::CouplerError;
 use crate::backend::{
-    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties,
+    DemBackend, ExchangeReport, FluidBackend, GridDescription, ParticleProperties, SideState,
 };
 use crate::schema::snapshot::FluidSnapshot;
 use crate::schema::{
@@ -100,6 +100,8 @@ struct ChildSide {
     stdin: Option<BufWriter<ChildStdin>>,
     /// Returns decoded frames' buffers to the reader thread.
     free: Sender<wire::RawFrame>,
+    /// Whether the child's `welcome` said it answers `save_state` / `restore_state`.
+    checkpoint: bool,
     lines: Receiver<ReadEvent>,
     stderr_tail: Arc<Mutex<VecDeque<String>>>,
     step_timeout: Duration,
@@ -207,6 +209,7 @@ impl ChildSide {
             failed: false,
             bulk: Bulk::Base64,
             writer: wire::FrameWriter::default(),
+            checkpoint: false,
         })
     }
 
@@ -338,6 +341,36 @@ impl ChildSide {
         self.recv(frame.kind(), self.step_timeout)
     }
 
+    /// `save_state`: the child's state, or `None` when its `welcome` did not offer checkpoints.
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        if !self.checkpoint {
+            return Ok(None);
+        }
+        let req = Frame::SaveState {};
+        match self.call(&req)? {
+            Frame::State { state } => Ok(Some(state.into())),
+            other => Err(self.unexpected(req.kind(), &other, "state")),
+        }
+    }
+
+    /// `restore_state`, refused up front for a child that did not offer checkpoints.
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        if !self.checkpoint {
+            return Err(CouplerError::Checkpoint {
+                path: format!("({} side)", self.side),
+                detail: format!(
+                    "`{}` does not offer checkpoints (its `welcome` has no `checkpoint: true`), so it cannot resume a run",
+                    self.program
+                ),
+            });
+        }
+        let req = Frame::RestoreState { state: state.into() };
+        match self.call(&req)? {
+            Frame::Restored {} => Ok(()),
+            other => Err(self.unexpected(req.kind(), &other, "restored")),
+        }
+    }
+
     fn unexpected(&mut self, request: &str, got: &Frame, expected: &str) -> CouplerError {
         self.error(
             FaultKind::Protocol,
@@ -367,7 +400,8 @@ impl ChildSide {
         };
         self.send(&hello)?;
         match self.recv("hello", timeout(spec.handshake_timeout_s))? {
-            Frame::Welcome { hello, grid, properties, bulk } => {
+            Frame::Welcome { hello, grid, properties, bulk, checkpoint } => {
+                self.checkpoint = checkpoint;
                 let bulk = bulk.unwrap_or_default();
                 if bulk == Bulk::Binary && spec.bulk != Bulk::Binary {
                     return Err(self.error(
@@ -520,6 +554,14 @@ impl FluidBackend for FluidProcess {
             other => Err(self.child.unexpected(req.kind(), &other, "fluid_snapshot")),
         }
     }
+
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        self.child.save_state()
+    }
+
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        self.child.restore_state(state)
+    }
 }
 
 /// Copies `src` into `dst`, reusing `dst`'s buffers (the derived `clone_from` would allocate).
@@ -588,5 +630,13 @@ impl DemBackend for DemProcess {
             }
             other => Err(self.child.unexpected(req.kind(), &other, "dem_advanced")),
         }
+    }
+
+    fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
+        self.child.save_state()
+    }
+
+    fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
+        self.child.restore_state(state)
     }
 }

@@ -57,6 +57,10 @@ pub enum Frame {
         /// (absent: `base64`).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         bulk: Option<Bulk>,
+        /// Whether the side answers `save_state` and `restore_state` (absent: false; the run
+        /// then writes no checkpoints).
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        checkpoint: bool,
     },
     /// Either direction, binary encoding only: the next `bytes` bytes after this line are the
     /// blob of the frame on the line after them, whose bulk arrays are `"bin:OFFSET:LEN"`
@@ -137,6 +141,24 @@ pub enum Frame {
         /// The state.
         snapshot: crate::schema::snapshot::FluidSnapshot,
     },
+    /// Coupler → side (only to a side whose `welcome` said `checkpoint: true`): send the state
+    /// you keep across steps, for a checkpoint; reply `state`.
+    SaveState {},
+    /// Side → coupler: the reply to `save_state`.
+    State {
+        /// The side's state, opaque to the coupler.
+        state: crate::schema::saved::SavedState,
+    },
+    /// Coupler → side, when a run resumes from a checkpoint: take back this state, which an
+    /// earlier side of the same kind returned from `save_state`; reply `restored`. The DEM
+    /// side gets it before `start_dem` (its start then reports the restored particles), the
+    /// fluid side right after `start_fluid` (it overrides what the start set).
+    RestoreState {
+        /// From `state`.
+        state: crate::schema::saved::SavedState,
+    },
+    /// Side → coupler: the reply to `restore_state`.
+    Restored {},
     /// Side → coupler, instead of a reply: the request failed; the coupler stops the run.
     Error {
         /// Coupling step of the failed request (0 before the first step).
@@ -168,6 +190,10 @@ impl Frame {
             Frame::Exchanged { .. } => "exchanged",
             Frame::Snapshot { .. } => "snapshot",
             Frame::FluidSnapshot { .. } => "fluid_snapshot",
+            Frame::SaveState {} => "save_state",
+            Frame::State { .. } => "state",
+            Frame::RestoreState { .. } => "restore_state",
+            Frame::Restored {} => "restored",
             Frame::Error { .. } => "error",
             Frame::Shutdown {} => "shutdown",
             Frame::Bye {} => "bye",
@@ -387,6 +413,12 @@ mod tests {
             "dem_advanced",
             "exchange",
             "exchanged",
+            "snapshot",
+            "fluid_snapshot",
+            "save_state",
+            "state",
+            "restore_state",
+            "restored",
             "error",
             "shutdown",
             "bye",

@@ -147,7 +147,13 @@ pub fn serve_fluid<F: FluidBackend>(
     conn: &mut Connection<impl BufRead, impl Write>,
 ) -> Result<(), CouplerError> {
     let bulk = Some(conn.bulk);
-    let welcome = Frame::Welcome { hello, grid: Some(backend.grid()), properties: None, bulk };
+    let welcome = Frame::Welcome {
+        hello,
+        grid: Some(backend.grid()),
+        properties: None,
+        bulk,
+        checkpoint: true,
+    };
     conn.reply(0, &welcome)?;
     let mut step = 0;
     while let Some(request) = conn.next(step)? {
@@ -167,6 +173,10 @@ pub fn serve_fluid<F: FluidBackend>(
             Ok(Frame::Snapshot { step: s }) => {
                 backend.snapshot(s).map(|snapshot| Frame::FluidSnapshot { snapshot })
             }
+            Ok(Frame::SaveState {}) => backend.save_state().and_then(|s| state_frame(s, step)),
+            Ok(Frame::RestoreState { state }) => {
+                backend.restore_state(state.into()).map(|()| Frame::Restored {})
+            }
             Ok(Frame::Shutdown {}) => return conn.reply(step, &Frame::Bye {}),
             Ok(other) => Err(unexpected_request(Side::Fluid, step, &other)),
             Err(detail) => Err(CouplerError::Protocol { side: "coupler".into(), step, detail }),
@@ -184,8 +194,13 @@ pub fn serve_dem<D: DemBackend>(
     conn: &mut Connection<impl BufRead, impl Write>,
 ) -> Result<(), CouplerError> {
     let bulk = Some(conn.bulk);
-    let welcome =
-        Frame::Welcome { hello, grid: None, properties: Some(backend.properties()), bulk };
+    let welcome = Frame::Welcome {
+        hello,
+        grid: None,
+        properties: Some(backend.properties()),
+        bulk,
+        checkpoint: true,
+    };
     conn.reply(0, &welcome)?;
     let mut step = 0;
     while let Some(request) = conn.next(step)? {
@@ -199,6 +214,10 @@ pub fn serve_dem<D: DemBackend>(
                     Frame::DemAdvanced { kinematics, occupancy, diagnostics }
                 })
             }
+            Ok(Frame::SaveState {}) => backend.save_state().and_then(|s| state_frame(s, step)),
+            Ok(Frame::RestoreState { state }) => {
+                backend.restore_state(state.into()).map(|()| Frame::Restored {})
+            }
             Ok(Frame::Shutdown {}) => return conn.reply(step, &Frame::Bye {}),
             Ok(other) => Err(unexpected_request(Side::Dem, step, &other)),
             Err(detail) => Err(CouplerError::Protocol { side: "coupler".into(), step, detail }),
@@ -207,6 +226,16 @@ pub fn serve_dem<D: DemBackend>(
         conn.reply(step, &frame)?;
     }
     Ok(())
+}
+
+/// The `state` reply, or why there is none.
+fn state_frame(s: Option<crate::checkpoint::SideState>, step: u64) -> Result<Frame, CouplerError> {
+    let s = s.ok_or_else(|| CouplerError::Protocol {
+        side: "coupler".into(),
+        step,
+        detail: "this backend cannot save its state".into(),
+    })?;
+    Ok(Frame::State { state: s.into() })
 }
 
 fn unexpected_request(side: Side, step: u64, f: &Frame) -> CouplerError {
