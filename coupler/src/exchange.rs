@@ -70,10 +70,13 @@
 //! solver, so the momentum Σρ̄_face u Δ³ computed here is the fluid's own. Wall faces (the fixed
 //! normal velocity on a wall axis) are never blended and carry no load.
 
+use rayon::prelude::*;
+
 use crate::occupancy::{GridSpec, LOCATIONS, Location, Occupancy, SparseFractions};
 
-/// How a field array is laid out: maps a logical location index to a slot of the array.
-pub trait FieldLayout {
+/// How a field array is laid out: maps a logical location index to a slot of the array
+/// (`Sync`: the exchange's passes share it between rayon threads).
+pub trait FieldLayout: Sync {
     /// Length of every field array.
     fn len(&self) -> usize;
     /// Whether the arrays are empty.
@@ -251,39 +254,55 @@ pub fn hydro_loads<L: FieldLayout>(
     force_n: &mut [f64],
     torque_n_m: &mut [f64],
 ) {
-    force_n.fill(0.0);
-    torque_n_m.fill(0.0);
+    // In parallel over particle ranges; each range sums its particles' entries in entry order,
+    // location by location, as the serial loop does (bitwise the same for any thread count).
+    let np = force_n.len().min(torque_n_m.len()) / 3;
+    let per_range = np.div_ceil(rayon::current_num_threads() * RANGES_PER_THREAD).max(1);
     let vol = grid.cell_volume_m3();
-    for ax in 0..3 {
-        let loc = Location::Face(ax);
-        let s: &SparseFractions = occ.get(loc);
-        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
-        for e in 0..s.len() {
-            let p = s.particle[e] as usize;
-            let idx = grid.unlinear(loc, s.cell[e] as usize);
-            if is_wall_face(grid, ax, idx) {
-                continue;
+    force_n
+        .par_chunks_mut(3 * per_range)
+        .zip(torque_n_m.par_chunks_mut(3 * per_range))
+        .enumerate()
+        .for_each(|(r, (force_n, torque_n_m))| {
+            force_n.fill(0.0);
+            torque_n_m.fill(0.0);
+            let first = r * per_range;
+            let range = first..first + force_n.len() / 3;
+            for ax in 0..3 {
+                let loc = Location::Face(ax);
+                let s: &SparseFractions = occ.get(loc);
+                let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+                for e in 0..s.len() {
+                    let p = s.particle[e] as usize;
+                    if !range.contains(&p) {
+                        continue;
+                    }
+                    let idx = grid.unlinear(loc, s.cell[e] as usize);
+                    if is_wall_face(grid, ax, idx) {
+                        continue;
+                    }
+                    let id = layout.index(loc, idx);
+                    let r = grid.min_image(sub(grid.position(loc, idx), particles.x(p)));
+                    let acc = match accel {
+                        FaceAccel::FromRigid { velocity, dt_s } => {
+                            let (v, w) = (particles.v(p), particles.w(p));
+                            let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
+                            (velocity[ax][id] - u_rigid) / dt_s
+                        }
+                        FaceAccel::Field { accel, force: None } => accel[ax][id],
+                        FaceAccel::Field { accel, force: Some(f) } => {
+                            accel[ax][id] - f[ax][id] / face_density(grid, layout, rho, ax, idx)
+                        }
+                    };
+                    let df = particles.density_kg_m3[p] * s.fraction[e] * vol * acc;
+                    let q = p - first;
+                    force_n[3 * q + ax] += df;
+                    // r × (df e_ax)
+                    torque_n_m[3 * q + a1] += r[a2] * df;
+                    torque_n_m[3 * q + a2] -= r[a1] * df;
+                }
             }
-            let id = layout.index(loc, idx);
-            let r = grid.min_image(sub(grid.position(loc, idx), particles.x(p)));
-            let acc = match accel {
-                FaceAccel::FromRigid { velocity, dt_s } => {
-                    let (v, w) = (particles.v(p), particles.w(p));
-                    let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
-                    (velocity[ax][id] - u_rigid) / dt_s
-                }
-                FaceAccel::Field { accel, force: None } => accel[ax][id],
-                FaceAccel::Field { accel, force: Some(f) } => {
-                    accel[ax][id] - f[ax][id] / face_density(grid, layout, rho, ax, idx)
-                }
-            };
-            let df = particles.density_kg_m3[p] * s.fraction[e] * vol * acc;
-            force_n[3 * p + ax] += df;
-            // r × (df e_ax)
-            torque_n_m[3 * p + a1] += r[a2] * df;
-            torque_n_m[3 * p + a2] -= r[a1] * df;
-        }
-    }
+        });
 }
 
 /// Mixture momentum Σ ρ̄_face u Δ³ over the interior faces, kg·m/s (diagnostics; O(cells)).
@@ -331,28 +350,71 @@ pub struct HandoverReport {
     pub faces_touched: usize,
 }
 
-#[derive(Debug, Clone, Copy)]
+/// The faces of one face family that an update touches, in the order the update first meets
+/// them (faces of the old centre cells, of the new ones, then the new face entries: the order
+/// of the report's sums), as parallel arrays.
+#[derive(Debug, Clone, Default)]
 struct Touched {
-    id: usize,
-    idx: [usize; 3],
-    m_old: f64,
-    u_new: f64,
-    /// Handover momentum density × Δt of this face, kg/(m²·s) (F^{n+1}Δt).
-    f_dt: f64,
+    /// Field index of the face.
+    id: Vec<usize>,
+    /// Field indices of the two cell centres next to the face (low, high).
+    lo: Vec<usize>,
+    /// See `lo`.
+    hi: Vec<usize>,
+    /// ρ̄ⁿ_face ũⁿ⁺¹ before the update, kg/(m²·s).
+    m_old: Vec<f64>,
+    /// ũⁿ⁺¹ before the update, m/s.
+    u_old: Vec<f64>,
+    /// Handover momentum density × Δt of the face, kg/(m²·s) (F^{n+1}Δt).
+    f_dt: Vec<f64>,
+    /// (ρ̄ⁿ⁺¹_face − ρ̄ⁿ_face) ũⁿ⁺¹, kg/(m²·s) (the source defect's term).
+    defect: Vec<f64>,
     /// Whether the face's handover has been attributed to a particle.
-    done: bool,
+    done: Vec<bool>,
+}
+
+impl Touched {
+    fn clear(&mut self) {
+        self.id.clear();
+        self.lo.clear();
+        self.hi.clear();
+        self.m_old.clear();
+        self.u_old.clear();
+        self.f_dt.clear();
+        self.defect.clear();
+        self.done.clear();
+    }
+}
+
+/// Per entry of an occupancy location: its (i, j, k) and its field index ([`WALL`] for a wall
+/// face).
+#[derive(Debug, Clone, Default)]
+struct Entries {
+    idx: Vec<[usize; 3]>,
+    id: Vec<usize>,
 }
 
 /// Exchange state and scratch (dense scratch sized once; nothing allocates per step once the
 /// sparse lists have grown).
+///
+/// Every pass is either a map (each output computed by the same arithmetic whichever thread
+/// runs it) or a sum kept in the serial order: sums over the entries of one cell or face run
+/// in entry order inside a task that owns a contiguous range of field indices (ranges are
+/// independent of each other, so their number does not matter), and the report's sums run
+/// serially over the touched faces. Results are therefore bitwise the same for any rayon
+/// thread count.
 #[derive(Debug, Clone)]
 pub struct Exchange {
     grid: GridSpec,
     fluid_density_kg_m3: f64,
     mode: Handover,
+    /// Whether [`Exchange::handover_per_particle`] is computed.
+    attribute: bool,
     prev_centre: SparseFractions,
     prev_touched: [Vec<usize>; 3],
-    touched: [Vec<Touched>; 3],
+    touched: [Touched; 3],
+    /// One bit per field index and face family: the face is in `touched` already.
+    seen: [Vec<u64>; 3],
     mark: Vec<u32>,
     phi: Vec<f64>,
     acc: Vec<f64>,
@@ -360,37 +422,128 @@ pub struct Exchange {
     owner: Vec<u32>,
     owned: Vec<usize>,
     per_particle: Vec<[f64; 3]>,
-    /// Per entry of the current occupancy at each location: its (i, j, k) and its field index
-    /// ([`WALL`] for a wall face), computed once per step instead of in every pass.
-    entry_idx: [Vec<[usize; 3]>; 4],
-    entry_id: [Vec<usize>; 4],
-    /// The same for the previous step's entries (`prev_centre`, `prev_faces`).
-    prev_idx: [Vec<[usize; 3]>; 4],
-    prev_id: [Vec<usize>; 4],
+    /// The entries of the current occupancy at each location, computed once per step instead
+    /// of in every pass.
+    entry: [Entries; 4],
+    /// The same for the previous step's entries.
+    prev: [Entries; 4],
 }
 
 /// Field index of an entry on a wall face (never blended: the wall sets the velocity).
 const WALL: usize = usize::MAX;
 
-/// Fills `idx` and `id` with the (i, j, k) and field index of each cell of `cells` at `loc`.
+/// Entries per work item of the parallel maps over entries.
+const ENTRY_CHUNK: usize = 4096;
+
+/// Field-index ranges per rayon thread in the range-partitioned passes (for balance).
+const RANGES_PER_THREAD: usize = 2;
+
+/// Length of each field-index range of the range-partitioned passes over arrays of `len`.
+fn range_len(len: usize) -> usize {
+    len.div_ceil(rayon::current_num_threads() * RANGES_PER_THREAD).max(1)
+}
+
+/// Fills `out` with the (i, j, k) and field index of each cell of `cells` at `loc` (in
+/// parallel; a map).
 fn entry_indices<L: FieldLayout>(
     g: &GridSpec,
     layout: &L,
     loc: Location,
     cells: &[u32],
-    idx: &mut Vec<[usize; 3]>,
-    id: &mut Vec<usize>,
+    out: &mut Entries,
 ) {
-    idx.clear();
-    id.clear();
-    for &c in cells {
-        let i = g.unlinear(loc, c as usize);
-        idx.push(i);
-        id.push(match loc {
-            Location::Face(ax) if is_wall_face(g, ax, i) => WALL,
-            _ => layout.index(loc, i),
+    out.idx.resize(cells.len(), [0; 3]);
+    out.id.resize(cells.len(), 0);
+    out.idx
+        .par_chunks_mut(ENTRY_CHUNK)
+        .zip(out.id.par_chunks_mut(ENTRY_CHUNK))
+        .zip(cells.par_chunks(ENTRY_CHUNK))
+        .for_each(|((idx, id), cells)| {
+            // A particle's cells come sorted: the next cell along a row is the last one's
+            // neighbour, found without the divisions of `unlinear`.
+            let nx = g.dims(loc)[0];
+            let mut last: Option<(u32, [usize; 3])> = None;
+            for ((idx, id), &c) in idx.iter_mut().zip(id.iter_mut()).zip(cells) {
+                let i = match last {
+                    Some((lc, mut li)) if c == lc.wrapping_add(1) && li[0] + 1 < nx => {
+                        li[0] += 1;
+                        li
+                    }
+                    _ => g.unlinear(loc, c as usize),
+                };
+                last = Some((c, i));
+                *idx = i;
+                *id = match loc {
+                    Location::Face(ax) if is_wall_face(g, ax, i) => WALL,
+                    _ => layout.index(loc, i),
+                };
+            }
         });
+}
+
+/// Step 1 of [`Exchange::update`] for face family `ax`: the faces whose ρ̄ or ũ may change
+/// (faces of the old and new centre cells, then the new face entries), each once in the order
+/// first met, with ρ̄ⁿ_face ũⁿ⁺¹ and ũⁿ⁺¹ there.
+fn collect_touched<L: FieldLayout>(
+    g: &GridSpec,
+    layout: &L,
+    ax: usize,
+    centres: [&[[usize; 3]]; 2],
+    faces: &Entries,
+    rho: &[f64],
+    vel: &[f64],
+    seen: &mut Vec<u64>,
+    t: &mut Touched,
+) {
+    seen.clear();
+    seen.resize(layout.len().div_ceil(64), 0);
+    t.clear();
+    let add = |idx: [usize; 3], id: usize, seen: &mut [u64], t: &mut Touched| {
+        let (word, bit) = (id / 64, 1u64 << (id % 64));
+        if seen[word] & bit != 0 {
+            return;
+        }
+        seen[word] |= bit;
+        let (lo, hi) = face_cells(g, ax, idx);
+        t.id.push(id);
+        t.lo.push(layout.index(Location::Centre, lo));
+        t.hi.push(layout.index(Location::Centre, hi));
+    };
+    let loc = Location::Face(ax);
+    for cells in centres {
+        for &idx in cells {
+            if !is_wall_face(g, ax, idx) {
+                add(idx, layout.index(loc, idx), seen, t);
+            }
+            let mut up = idx;
+            up[ax] += 1;
+            if up[ax] == g.n[ax] && g.periodic[ax] {
+                up[ax] = 0;
+            }
+            if !is_wall_face(g, ax, up) {
+                add(up, layout.index(loc, up), seen, t);
+            }
+        }
     }
+    for (&idx, &id) in faces.idx.iter().zip(&faces.id) {
+        if id != WALL {
+            add(idx, id, seen, t);
+        }
+    }
+    // ρ̄ⁿ_face ũⁿ⁺¹ and ũⁿ⁺¹ at each touched face (a parallel map).
+    let Touched { id, lo, hi, m_old, u_old, .. } = t;
+    m_old.resize(id.len(), 0.0);
+    u_old.resize(id.len(), 0.0);
+    m_old.par_chunks_mut(ENTRY_CHUNK).zip(u_old.par_chunks_mut(ENTRY_CHUNK)).enumerate().for_each(
+        |(c, (m_old, u_old))| {
+            let base = c * ENTRY_CHUNK;
+            for (k, (m, u)) in m_old.iter_mut().zip(u_old.iter_mut()).enumerate() {
+                let s = base + k;
+                *u = vel[id[s]];
+                *m = 0.5 * (rho[lo[s]] + rho[hi[s]]) * *u;
+            }
+        },
+    );
 }
 
 impl Exchange {
@@ -406,9 +559,11 @@ impl Exchange {
             grid,
             fluid_density_kg_m3,
             mode,
+            attribute: true,
             prev_centre: SparseFractions::default(),
             prev_touched: Default::default(),
             touched: Default::default(),
+            seen: Default::default(),
             mark: vec![0; layout_len],
             phi: vec![0.0; layout_len],
             acc: vec![0.0; layout_len],
@@ -416,11 +571,18 @@ impl Exchange {
             owner: vec![0; layout_len],
             owned: Vec::new(),
             per_particle: Vec::new(),
-            entry_idx: Default::default(),
-            entry_id: Default::default(),
-            prev_idx: Default::default(),
-            prev_id: Default::default(),
+            entry: Default::default(),
+            prev: Default::default(),
         }
+    }
+
+    /// Whether each update attributes its handover to the particles
+    /// ([`Exchange::handover_per_particle`]; default true). Without it the update skips that
+    /// work (about a third of it) and the per-particle list stays empty; nothing else changes.
+    /// Set it before the first update: the attribution needs the previous step's occupancy.
+    pub fn with_attribution(mut self, on: bool) -> Self {
+        self.attribute = on;
+        self
     }
 
     /// After a restore from a checkpoint: the faces where `force` is non-zero are the ones the
@@ -441,6 +603,7 @@ impl Exchange {
     /// kg·m/s (a face's handover goes to the particles covering it now, split by their
     /// fractions; a face a particle has just left goes to the particles that covered it; a face
     /// only next to a changed cell goes to that cell's particle). Sums to the total handover.
+    /// Empty when the exchange was built [`Exchange::with_attribution`]`(false)`.
     pub fn handover_per_particle(&self) -> &[[f64; 3]] {
         &self.per_particle
     }
@@ -456,36 +619,53 @@ impl Exchange {
         rho: &mut [f64],
     ) {
         let s = occ.get(Location::Centre);
-        let (idx, id) = (&mut self.entry_idx[0], &mut self.entry_id[0]);
-        entry_indices(&self.grid, layout, Location::Centre, &s.cell, idx, id);
+        entry_indices(&self.grid, layout, Location::Centre, &s.cell, &mut self.entry[0]);
         self.apply_density(occ, particles, rho);
     }
 
-    /// [`Exchange::set_density`] with the centre entries' indices already in `entry_idx[0]`,
-    /// `entry_id[0]`.
+    /// [`Exchange::set_density`] with the centre entries' indices already in `entry[0]`; they
+    /// become `prev[0]`. In parallel over field-index ranges, each cell's shares summed in
+    /// entry order.
     fn apply_density(&mut self, occ: &Occupancy, particles: &ParticleView, rho: &mut [f64]) {
         let rf = self.fluid_density_kg_m3;
-        for &id in &self.prev_id[0] {
-            rho[id] = rf;
-        }
         let s = occ.get(Location::Centre);
-        for e in 0..s.len() {
-            let id = self.entry_id[0][e];
-            let p = s.particle[e] as usize;
-            self.phi[id] += s.fraction[e];
-            self.acc[id] += (particles.density_kg_m3[p] - rf) * s.fraction[e];
+        let (ids, prev) = (&self.entry[0].id, &self.prev[0].id);
+        let chunk = range_len(rho.len());
+        rho.par_chunks_mut(chunk)
+            .zip(self.phi.par_chunks_mut(chunk))
+            .zip(self.acc.par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(r, ((rho, phi), acc))| {
+                let range = r * chunk..r * chunk + rho.len();
+                for &id in prev {
+                    if range.contains(&id) {
+                        rho[id - range.start] = rf;
+                    }
+                }
+                for (e, &id) in ids.iter().enumerate() {
+                    if range.contains(&id) {
+                        let k = id - range.start;
+                        let p = s.particle[e] as usize;
+                        phi[k] += s.fraction[e];
+                        acc[k] += (particles.density_kg_m3[p] - rf) * s.fraction[e];
+                    }
+                }
+                for &id in ids {
+                    if range.contains(&id) {
+                        let k = id - range.start;
+                        if phi[k] != 0.0 {
+                            let scale = if phi[k] > 1.0 { 1.0 / phi[k] } else { 1.0 };
+                            rho[k] = rf + acc[k] * scale;
+                            phi[k] = 0.0;
+                            acc[k] = 0.0;
+                        }
+                    }
+                }
+            });
+        if self.attribute {
+            self.prev_centre.clone_from(s);
         }
-        for &id in &self.entry_id[0] {
-            if self.phi[id] != 0.0 {
-                let scale = if self.phi[id] > 1.0 { 1.0 / self.phi[id] } else { 1.0 };
-                rho[id] = rf + self.acc[id] * scale;
-                self.phi[id] = 0.0;
-                self.acc[id] = 0.0;
-            }
-        }
-        self.prev_centre.clone_from(s);
-        self.prev_idx[0].clone_from(&self.entry_idx[0]);
-        self.prev_id[0].clone_from(&self.entry_id[0]);
+        std::mem::swap(&mut self.entry[0], &mut self.prev[0]);
     }
 
     /// Start-up: ρ̄⁰ by eq. 4 and ũ⁰ blended by eq. 7 (by overwrite, whatever the mode), with
@@ -509,7 +689,9 @@ impl Exchange {
     /// Eqs. 4, 7, 8 at the end of a fluid step. `rho` holds ρ̄ⁿ and `vel` ũⁿ⁺¹ on entry; on exit
     /// `rho` holds ρ̄ⁿ⁺¹ and, in overwrite mode, `vel` the blended ũ(p)ⁿ⁺¹ (eq. 7) and `force`
     /// zero; in source mode `vel` is unchanged and `force` holds F^{n+1} (eq. 8, N/m³) at the
-    /// touched faces and zero elsewhere. `occ` and `particles` are the state at tⁿ⁺¹.
+    /// touched faces and zero elsewhere. `occ` and `particles` are the state at tⁿ⁺¹; the
+    /// fractions of `occ` are in (0, 1] (as [`SparseFractions`] requires). Every field array
+    /// has the layout's length.
     pub fn update<L: FieldLayout>(
         &mut self,
         layout: &L,
@@ -520,6 +702,11 @@ impl Exchange {
         force: [&mut [f64]; 3],
         dt_s: f64,
     ) -> HandoverReport {
+        let n = self.phi.len();
+        assert!(
+            rho.len() == n && vel.iter().chain(&force).all(|a| a.len() == n),
+            "Exchange::update: every field array must have the length given to Exchange::new"
+        );
         let grid = self.grid.clone();
         let g = &grid;
         let vol = g.cell_volume_m3();
@@ -534,195 +721,225 @@ impl Exchange {
         // Indices of every entry, once (the passes below read them).
         for loc in LOCATIONS {
             let i = loc.index();
-            let (idx, id) = (&mut self.entry_idx[i], &mut self.entry_id[i]);
-            entry_indices(g, layout, loc, &occ.get(loc).cell, idx, id);
+            entry_indices(g, layout, loc, &occ.get(loc).cell, &mut self.entry[i]);
         }
-        // 1. The faces whose ρ̄ or ũ may change: faces of the old and new centre cells, and the
-        //    new face entries; record ρ̄ⁿ_face ũⁿ⁺¹ there.
-        for ax in 0..3 {
-            let mut list = std::mem::take(&mut self.touched[ax]);
-            list.clear();
-            let add = |idx: [usize; 3], mark: &mut [u32], list: &mut Vec<Touched>| {
-                if is_wall_face(g, ax, idx) {
-                    return;
-                }
-                let id = layout.index(Location::Face(ax), idx);
-                if mark[id] == 0 {
-                    mark[id] = 1;
-                    let m_old = face_density(g, layout, rho, ax, idx) * vel[ax][id];
-                    list.push(Touched {
-                        id,
-                        idx,
-                        m_old,
-                        u_new: vel[ax][id],
-                        f_dt: 0.0,
-                        done: false,
-                    });
-                }
-            };
-            for cells in [&self.prev_idx[0], &self.entry_idx[0]] {
-                for &idx in cells.iter() {
-                    add(idx, &mut self.mark, &mut list);
-                    let mut up = idx;
-                    up[ax] += 1;
-                    if up[ax] == g.n[ax] && g.periodic[ax] {
-                        up[ax] = 0;
-                    }
-                    add(up, &mut self.mark, &mut list);
-                }
-            }
-            for &idx in &self.entry_idx[1 + ax] {
-                add(idx, &mut self.mark, &mut list);
-            }
-            for t in &list {
-                self.mark[t.id] = 0;
-            }
-            self.touched[ax] = list;
+        // 1. The faces whose ρ̄ or ũ may change, with ρ̄ⁿ_face ũⁿ⁺¹ there (the three families in
+        //    parallel; each a serial pass, which fixes the order of the sums below).
+        {
+            let (prev, entry) = (&self.prev, &self.entry);
+            let (rho, vel) = (&*rho, &vel);
+            self.seen[..].par_iter_mut().zip(&mut self.touched[..]).enumerate().for_each(
+                |(ax, (seen, t))| {
+                    let centres = [&prev[0].idx[..], &entry[0].idx[..]];
+                    collect_touched(g, layout, ax, centres, &entry[1 + ax], rho, vel[ax], seen, t);
+                },
+            );
         }
         // Owner of each occupied centre cell (now, else before), for attributing handovers.
-        for (ids, parts) in [
-            (&self.entry_id[0], &occ.get(Location::Centre).particle),
-            (&self.prev_id[0], &self.prev_centre.particle),
-        ] {
-            for (&id, p) in ids.iter().zip(parts.iter()) {
-                if self.owner[id] == 0 {
-                    self.owner[id] = p + 1;
-                    self.owned.push(id);
-                }
-            }
-        }
         let np = particles.density_kg_m3.len();
         self.per_particle.clear();
-        self.per_particle.resize(np, [0.0; 3]);
+        if self.attribute {
+            for (ids, parts) in [
+                (&self.entry[0].id, &occ.get(Location::Centre).particle),
+                (&self.prev[0].id, &self.prev_centre.particle),
+            ] {
+                for (&id, p) in ids.iter().zip(parts.iter()) {
+                    if self.owner[id] == 0 {
+                        self.owner[id] = p + 1;
+                        self.owned.push(id);
+                    }
+                }
+            }
+            self.per_particle.resize(np, [0.0; 3]);
+        }
         // 2. ρ̄ⁿ⁺¹ by eq. 4 (the centre indices were computed above).
         self.apply_density(occ, particles, rho);
         // 3. Blend by eq. 7 at each face family, then F^{n+1} by eq. 8.
-        for ax in 0..3 {
-            let loc = Location::Face(ax);
-            let s = occ.get(loc);
-            let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
-            for (slot, t) in self.touched[ax].iter().enumerate() {
-                self.mark[t.id] = slot as u32 + 1;
-            }
-            let (ent_idx, ent_id) = (&self.entry_idx[1 + ax], &self.entry_id[1 + ax]);
-            for e in 0..s.len() {
-                let (idx, id) = (ent_idx[e], ent_id[e]);
-                if id == WALL {
-                    continue;
-                }
-                let p = s.particle[e] as usize;
-                let r = g.min_image(sub(g.position(loc, idx), particles.x(p)));
-                let (v, w) = (particles.v(p), particles.w(p));
-                let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
-                self.phi[id] += s.fraction[e];
-                self.acc[id] += s.fraction[e] * u_rigid;
-            }
-            for &id in ent_id {
-                if id == WALL {
-                    continue;
-                }
-                let phi = self.phi[id];
-                let slot = self.mark[id] as usize - 1;
-                if !self.touched[ax][slot].done {
-                    let scale = if phi > 1.0 { 1.0 / phi } else { 1.0 };
-                    let u = vel[ax][id];
-                    self.touched[ax][slot].u_new = u * (1.0 - phi.min(1.0)) + self.acc[id] * scale;
-                    self.touched[ax][slot].done = true;
-                }
-            }
-            let mut h = 0.0;
-            let mut st = 0.0;
-            let mut defect = 0.0;
-            for t in self.touched[ax].iter_mut() {
-                t.done = false;
-                self.phi[t.id] = 0.0;
-                self.acc[t.id] = 0.0;
-                let rho_new = face_density(g, layout, rho, ax, t.idx);
-                let m_new = rho_new * t.u_new;
-                t.f_dt = m_new - t.m_old;
-                let f = t.f_dt / dt_s;
-                h += t.f_dt;
-                defect += rho_new * vel[ax][t.id] - t.m_old;
-                match self.mode {
-                    Handover::Overwrite => {
-                        vel[ax][t.id] = t.u_new;
-                        st += m_new - t.m_old;
-                    }
-                    Handover::Source => {
-                        force[ax][t.id] = f;
-                        st += rho_new * vel[ax][t.id] - t.m_old;
-                        self.prev_touched[ax].push(t.id);
+        for (ax, force) in force.into_iter().enumerate() {
+            self.blend(ax, occ, particles, &mut *vel[ax]);
+            self.face_handover(ax, &*rho);
+            let t = &self.touched[ax];
+            let (mut h, mut st, mut defect) = (0.0, 0.0, 0.0);
+            match self.mode {
+                Handover::Overwrite => {
+                    for (&f_dt, &d) in t.f_dt.iter().zip(&t.defect) {
+                        h += f_dt;
+                        defect += d;
+                        st += f_dt;
                     }
                 }
-            }
-            // Attribute each face's handover: to the particles covering it now (by fraction),
-            // else to those that covered it before, else to the owner of a neighbouring cell.
-            for (src, ids) in [
-                (&occ.at[loc.index()], &self.entry_id[1 + ax]),
-                (&self.prev_faces[ax], &self.prev_id[1 + ax]),
-            ] {
-                for e in 0..src.len() {
-                    let id = ids[e];
-                    if id == WALL || self.mark[id] == 0 {
-                        continue;
+                Handover::Source => {
+                    for ((&f_dt, &d), &id) in t.f_dt.iter().zip(&t.defect).zip(&t.id) {
+                        h += f_dt;
+                        defect += d;
+                        force[id] = f_dt / dt_s;
+                        st += d;
                     }
-                    let slot = self.mark[id] as usize - 1;
-                    if !self.touched[ax][slot].done {
-                        self.phi[id] += src.fraction[e];
-                    }
+                    self.prev_touched[ax].extend_from_slice(&t.id);
                 }
-                for e in 0..src.len() {
-                    let id = ids[e];
-                    if id == WALL || self.mark[id] == 0 {
-                        continue;
-                    }
-                    let slot = self.mark[id] as usize - 1;
-                    if !self.touched[ax][slot].done && self.phi[id] > 0.0 {
-                        let p = src.particle[e] as usize;
-                        self.per_particle[p][ax] +=
-                            self.touched[ax][slot].f_dt * vol * src.fraction[e] / self.phi[id];
-                    }
-                }
-                for &id in ids.iter() {
-                    if id == WALL || self.mark[id] == 0 {
-                        continue;
-                    }
-                    let slot = self.mark[id] as usize - 1;
-                    if self.phi[id] > 0.0 {
-                        self.touched[ax][slot].done = true;
-                        self.phi[id] = 0.0;
-                    }
-                }
-            }
-            for t in self.touched[ax].iter_mut() {
-                self.mark[t.id] = 0;
-                self.phi[t.id] = 0.0;
-                self.acc[t.id] = 0.0;
-                if !t.done {
-                    let (lo, hi) = face_cells(g, ax, t.idx);
-                    let o = [lo, hi]
-                        .iter()
-                        .map(|c| self.owner[layout.index(Location::Centre, *c)])
-                        .find(|o| *o != 0);
-                    if let Some(o) = o {
-                        self.per_particle[o as usize - 1][ax] += t.f_dt * vol;
-                    }
-                }
-                t.done = false;
             }
             rep.momentum_kg_m_s[ax] = h * vol;
             rep.state_change_kg_m_s[ax] = st * vol;
             rep.source_defect[ax] = defect * vol;
-            rep.faces_touched += self.touched[ax].len();
-            self.prev_faces[ax].clone_from(s);
-            self.prev_idx[1 + ax].clone_from(&self.entry_idx[1 + ax]);
-            self.prev_id[1 + ax].clone_from(&self.entry_id[1 + ax]);
+            rep.faces_touched += t.id.len();
+            self.clear_face_scratch(ax);
+            if self.attribute {
+                self.attribute_faces(ax, occ);
+                self.prev_faces[ax].clone_from(occ.get(Location::Face(ax)));
+            }
+            std::mem::swap(&mut self.entry[1 + ax], &mut self.prev[1 + ax]);
         }
         for &id in &self.owned {
             self.owner[id] = 0;
         }
         self.owned.clear();
         rep
+    }
+
+    /// Eq. 7 at face family `ax`, in parallel over field-index ranges: φ and Σ φ u_rig of each
+    /// face summed over its entries in entry order, then the blend, kept in `acc` (with `phi`
+    /// set to −1 as the mark of a blended face) and, in overwrite mode, written to `vel`.
+    fn blend(&mut self, ax: usize, occ: &Occupancy, particles: &ParticleView, vel: &mut [f64]) {
+        let g = &self.grid;
+        let loc = Location::Face(ax);
+        let s = occ.get(loc);
+        let (a1, a2) = ((ax + 1) % 3, (ax + 2) % 3);
+        let ent = &self.entry[1 + ax];
+        let overwrite = self.mode == Handover::Overwrite;
+        let chunk = range_len(vel.len());
+        vel.par_chunks_mut(chunk)
+            .zip(self.phi.par_chunks_mut(chunk))
+            .zip(self.acc.par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(r, ((vel, phi), acc))| {
+                let range = r * chunk..r * chunk + vel.len();
+                // A wall face's index (WALL) is in no range.
+                for (e, &id) in ent.id.iter().enumerate() {
+                    if range.contains(&id) {
+                        let (k, idx) = (id - range.start, ent.idx[e]);
+                        let p = s.particle[e] as usize;
+                        let r = g.min_image(sub(g.position(loc, idx), particles.x(p)));
+                        let (v, w) = (particles.v(p), particles.w(p));
+                        let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
+                        phi[k] += s.fraction[e];
+                        acc[k] += s.fraction[e] * u_rigid;
+                    }
+                }
+                for &id in &ent.id {
+                    if range.contains(&id) {
+                        let k = id - range.start;
+                        let phi_k = phi[k];
+                        if phi_k > 0.0 {
+                            let scale = if phi_k > 1.0 { 1.0 / phi_k } else { 1.0 };
+                            let u_new = vel[k] * (1.0 - phi_k.min(1.0)) + acc[k] * scale;
+                            acc[k] = u_new;
+                            phi[k] = -1.0;
+                            if overwrite {
+                                vel[k] = u_new;
+                            }
+                        }
+                    }
+                }
+            });
+    }
+
+    /// Eq. 8 at each touched face of family `ax` (a parallel map over the faces): F^{n+1}Δt =
+    /// ρ̄ⁿ⁺¹_face ũ(p)ⁿ⁺¹ − ρ̄ⁿ_face ũⁿ⁺¹, and the source defect's term.
+    fn face_handover(&mut self, ax: usize, rho: &[f64]) {
+        let (phi, acc) = (&self.phi, &self.acc);
+        let Touched { id, lo, hi, m_old, u_old, f_dt, defect, .. } = &mut self.touched[ax];
+        f_dt.resize(id.len(), 0.0);
+        defect.resize(id.len(), 0.0);
+        f_dt.par_chunks_mut(ENTRY_CHUNK)
+            .zip(defect.par_chunks_mut(ENTRY_CHUNK))
+            .enumerate()
+            .for_each(|(c, (f_dt, defect))| {
+                let base = c * ENTRY_CHUNK;
+                for (k, (f, d)) in f_dt.iter_mut().zip(defect.iter_mut()).enumerate() {
+                    let s = base + k;
+                    let i = id[s];
+                    let u_new = if phi[i] < 0.0 { acc[i] } else { u_old[s] };
+                    let rho_new = 0.5 * (rho[lo[s]] + rho[hi[s]]);
+                    *f = rho_new * u_new - m_old[s];
+                    *d = rho_new * u_old[s] - m_old[s];
+                }
+            });
+    }
+
+    /// Zeroes `phi` and `acc` at the entries of face family `ax` (in parallel over ranges).
+    fn clear_face_scratch(&mut self, ax: usize) {
+        let ids = &self.entry[1 + ax].id;
+        let chunk = range_len(self.phi.len());
+        self.phi.par_chunks_mut(chunk).zip(self.acc.par_chunks_mut(chunk)).enumerate().for_each(
+            |(r, (phi, acc))| {
+                let range = r * chunk..r * chunk + phi.len();
+                for &id in ids {
+                    if range.contains(&id) {
+                        phi[id - range.start] = 0.0;
+                        acc[id - range.start] = 0.0;
+                    }
+                }
+            },
+        );
+    }
+
+    /// Attributes each touched face's handover of family `ax`: to the particles covering it
+    /// now (by fraction), else to those that covered it before, else to the owner of a
+    /// neighbouring cell (serial, in entry order).
+    fn attribute_faces(&mut self, ax: usize, occ: &Occupancy) {
+        let vol = self.grid.cell_volume_m3();
+        let Self { touched, mark, phi, per_particle, prev_faces, entry, prev, owner, .. } = self;
+        let t = &mut touched[ax];
+        for (slot, &id) in t.id.iter().enumerate() {
+            mark[id] = slot as u32 + 1;
+        }
+        t.done.clear();
+        t.done.resize(t.id.len(), false);
+        for (src, ids) in
+            [(&occ.at[1 + ax], &entry[1 + ax].id), (&prev_faces[ax], &prev[1 + ax].id)]
+        {
+            for e in 0..src.len() {
+                let id = ids[e];
+                if id == WALL || mark[id] == 0 {
+                    continue;
+                }
+                let slot = mark[id] as usize - 1;
+                if !t.done[slot] {
+                    phi[id] += src.fraction[e];
+                }
+            }
+            for e in 0..src.len() {
+                let id = ids[e];
+                if id == WALL || mark[id] == 0 {
+                    continue;
+                }
+                let slot = mark[id] as usize - 1;
+                if !t.done[slot] && phi[id] > 0.0 {
+                    let p = src.particle[e] as usize;
+                    per_particle[p][ax] += t.f_dt[slot] * vol * src.fraction[e] / phi[id];
+                }
+            }
+            for &id in ids.iter() {
+                if id == WALL || mark[id] == 0 {
+                    continue;
+                }
+                let slot = mark[id] as usize - 1;
+                if phi[id] > 0.0 {
+                    t.done[slot] = true;
+                    phi[id] = 0.0;
+                }
+            }
+        }
+        for (slot, &id) in t.id.iter().enumerate() {
+            mark[id] = 0;
+            phi[id] = 0.0;
+            if !t.done[slot] {
+                let o = [t.lo[slot], t.hi[slot]].iter().map(|c| owner[*c]).find(|o| *o != 0);
+                if let Some(o) = o {
+                    per_particle[o as usize - 1][ax] += t.f_dt[slot] * vol;
+                }
+            }
+        }
     }
 }
 

@@ -169,7 +169,13 @@ impl GridSpec {
         for a in 0..3 {
             if self.periodic[a] {
                 let l = self.n[a] as f64 * self.spacing_m;
-                d[a] -= l * (d[a] / l).round();
+                if d[a].abs() < 0.25 * l {
+                    // d/l rounds to ±0 and d − l·(±0) is d + 0 (−0 becomes +0): the same
+                    // value without the division and the rounding.
+                    d[a] += 0.0;
+                } else {
+                    d[a] -= l * (d[a] / l).round();
+                }
             }
         }
         d

@@ -5,6 +5,8 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use fluid::{BoundaryKind, FaceField, FluidSolver, FluidState, ForceField};
 
 use super::{
@@ -95,7 +97,9 @@ impl FluidAdapter {
         Ok(Self {
             force: FaceField::zeros(&grid),
             load_reference: LoadReference::Rigid,
-            exchange: Exchange::new(spec.clone(), rho_f, mode, layout.len()),
+            // The per-particle attribution of the handover is needed only by the reaction.
+            exchange: Exchange::new(spec.clone(), rho_f, mode, layout.len())
+                .with_attribution(false),
             spec,
             layout,
             solver,
@@ -119,6 +123,7 @@ impl FluidAdapter {
     /// small correction that destabilises light particles).
     pub fn with_reaction(mut self, on: bool) -> Self {
         self.reaction = on;
+        self.exchange = self.exchange.with_attribution(on);
         self
     }
 
@@ -232,11 +237,17 @@ pub fn from_message(
             )));
         }
         let ncell = g.len(loc) as u32;
-        if let Some(e) = (0..len).find(|&e| {
+        let bad_entry = |e: usize| {
             s.particle[e] as usize >= n_particles
                 || s.cell[e] >= ncell
                 || !(s.fraction[e] > 0.0 && s.fraction[e] <= 1.0)
-        }) {
+        };
+        // The first bad entry, checked in parallel over chunks of entries.
+        const CHUNK: usize = 16384;
+        if let Some(e) = (0..len.div_ceil(CHUNK))
+            .into_par_iter()
+            .find_map_first(|c| (c * CHUNK..((c + 1) * CHUNK).min(len)).find(|&e| bad_entry(e)))
+        {
             return Err(bad(format!(
                 "entry {e}: particle {} cell {} fraction {} (particles < {n_particles}, cells < {ncell}, 0 < fraction ≤ 1)",
                 s.particle[e], s.cell[e], s.fraction[e]
