@@ -6,6 +6,12 @@
 //! fluid` (32³, 64³). Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and
 //! H_prev and write u, v, w, H and p once: 17 doubles = 136 bytes per cell (the Poisson
 //! transposes and FFT passes come on top).
+//!
+//! Filters for quick comparisons: `FLUID_BENCH_SIZES=128x128x128,64x64x64`,
+//! `FLUID_BENCH_THREADS=2`, `FLUID_BENCH_CASES="sheet flow constant,closed box variable"`;
+//! `FLUID_BENCH_SGS=1` turns Smagorinsky (+ van Driest at a no-slip y wall) on;
+//! `FLUID_BENCH_HASH=1` prints an FNV-1a hash of the final state's bits per case (two builds
+//! with equal hashes produced bitwise identical results).
 
 use std::time::Instant;
 
@@ -65,7 +71,12 @@ fn bench(
     steps: usize,
 ) -> Result {
     let grid = Grid::new(n, 1e-3, [0.0; 3]).expect("grid");
-    let params = FluidParams { threads, ..FluidParams::default() };
+    // FLUID_BENCH_SGS=1: Smagorinsky with van Driest damping on (the production scenes' model).
+    let smagorinsky = std::env::var("FLUID_BENCH_SGS").is_ok().then_some(fluid::Smagorinsky {
+        cs: 0.1,
+        van_driest: bounds.low[1] == fluid::BoundaryKind::NoSlip,
+    });
+    let params = FluidParams { threads, smagorinsky, ..FluidParams::default() };
     let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");
     let mut state = FluidState::at_rest(&grid, 1000.0);
     let l = grid.extent_m();
@@ -116,6 +127,22 @@ fn bench(
     for s in &mut shares {
         *s /= total;
     }
+    if std::env::var("FLUID_BENCH_HASH").is_ok() {
+        // FNV-1a of every bit of the final state: compares builds for bitwise equality.
+        let mut h = 0xcbf29ce484222325_u64;
+        let v = &state.velocity_m_s.c;
+        for a in [&v[0], &v[1], &v[2], &state.pressure_pa, &state.pressure_prev_pa] {
+            for x in a.iter() {
+                h = (h ^ x.to_bits()).wrapping_mul(0x100000001b3);
+            }
+        }
+        for a in &solver.acceleration().c {
+            for x in a.iter() {
+                h = (h ^ x.to_bits()).wrapping_mul(0x100000001b3);
+            }
+        }
+        println!("hash {n:?} {bounds:?} variable {variable} threads {threads}: {h:016x}");
+    }
     Result {
         ns_per_cell_projection: total * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
         cpu_ns_per_cell_projection: cpu * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
@@ -127,8 +154,28 @@ fn bench(
 fn main() {
     let quick =
         std::env::var("FLUID_BENCH_QUICK").is_ok() || std::env::args().any(|a| a == "--quick");
-    let sizes: Vec<[usize; 3]> =
-        if quick { vec![[32; 3], [64; 3]] } else { vec![[64; 3], [128; 3], [256, 128, 256]] };
+    // Optional filters for quick before/after comparisons: FLUID_BENCH_SIZES="128x128x128,64x64x64",
+    // FLUID_BENCH_THREADS="2".
+    let sizes: Vec<[usize; 3]> = match std::env::var("FLUID_BENCH_SIZES") {
+        Ok(list) => list
+            .split(',')
+            .map(|s| {
+                let v: Vec<usize> = s
+                    .split('x')
+                    .map(|d| d.trim().parse().expect("FLUID_BENCH_SIZES: NxNxN,…"))
+                    .collect();
+                [v[0], v[1], v[2]]
+            })
+            .collect(),
+        Err(_) if quick => vec![[32; 3], [64; 3]],
+        Err(_) => vec![[64; 3], [128; 3], [256, 128, 256]],
+    };
+    let thread_counts: Vec<usize> = match std::env::var("FLUID_BENCH_THREADS") {
+        Ok(list) => {
+            list.split(',').map(|t| t.trim().parse().expect("FLUID_BENCH_THREADS: 1,2")).collect()
+        }
+        Err(_) => vec![1, 2],
+    };
     let triad_n = if quick { 1 << 24 } else { 1 << 26 };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
@@ -159,9 +206,16 @@ fn main() {
             [("sheet flow", Boundaries::sheet_flow()), ("closed box", Boundaries::closed_box())]
         {
             for variable in [false, true] {
-                for (ti, threads) in [1usize, 2].into_iter().enumerate() {
+                // FLUID_BENCH_CASES="sheet flow constant,closed box variable": only those cases.
+                let case = format!("{bname} {}", if variable { "variable" } else { "constant" });
+                if std::env::var("FLUID_BENCH_CASES")
+                    .is_ok_and(|c| !c.split(',').any(|c| c.trim() == case))
+                {
+                    continue;
+                }
+                for &threads in &thread_counts {
                     let r = bench(*n, b, variable, threads, steps);
-                    let floor = FLOOR_BYTES_PER_CELL / bw[ti];
+                    let floor = FLOOR_BYTES_PER_CELL / bw[threads.clamp(1, 2) - 1];
                     println!(
                         "| {bname} | {}x{}x{} | {} | {threads} | {:.1} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
                         n[0],

@@ -32,12 +32,6 @@ fn fill_axis(g: &Grid, f: &mut [f64], axis: Axis, low: Rule, high: Rule) {
     let s = g.strides();
     let p = g.padded();
     let st = s[axis.index()];
-    // Lines along `axis`: iterate over the two other padded coordinates.
-    let (a1, a2) = match axis {
-        Axis::X => (1, 2),
-        Axis::Y => (0, 2),
-        Axis::Z => (0, 1),
-    };
     let apply = |f: &mut [f64], base: usize| {
         let at = |m: usize| base + m * st;
         match low {
@@ -56,25 +50,51 @@ fn fill_axis(g: &Grid, f: &mut [f64], axis: Axis, low: Rule, high: Rule) {
             Rule::NormalWall => f[at(n + 1)] = 0.0,
         }
     };
-    if axis == Axis::Z {
-        // z-lines cross planes: sequential over the (x, y) plane but contiguous chunks.
-        for b in 0..s[2] {
-            apply(f, b);
-        }
-    } else {
-        // Lines inside one z-plane: parallel over z-planes.
-        let _ = (a1, a2);
-        f.par_chunks_mut(s[2]).for_each(|plane| {
-            if axis == Axis::X {
+    match axis {
+        // z-lines cross planes: whole contiguous planes at once.
+        Axis::Z => fill_blocks(f, s[2], n, low, high),
+        // y-lines inside one z-plane: contiguous rows, parallel over z-planes.
+        Axis::Y => f.par_chunks_mut(s[2]).for_each(|plane| fill_blocks(plane, s[1], n, low, high)),
+        Axis::X => {
+            f.par_chunks_mut(s[2]).for_each(|plane| {
                 for j in 0..p[1] {
                     apply(plane, j * s[1]);
                 }
-            } else {
-                for i in 0..p[0] {
-                    apply(plane, i);
-                }
-            }
-        });
+            });
+        }
+    }
+}
+
+/// The rules of [`fill_axis`] applied to whole blocks: `f` holds blocks 0..n+2 of `block`
+/// values (block m = padded index m along the axis), element by element as `apply` does.
+fn fill_blocks(f: &mut [f64], block: usize, n: usize, low: Rule, high: Rule) {
+    let at = |m: usize| m * block..(m + 1) * block;
+    let neg = |f: &mut [f64], dst: usize, src: usize| {
+        let (d, s) = if dst < src {
+            let (a, b) = f.split_at_mut(src * block);
+            (&mut a[dst * block..][..block], &b[..block])
+        } else {
+            let (a, b) = f.split_at_mut(dst * block);
+            (&mut b[..block], &a[src * block..][..block])
+        };
+        for (d, s) in d.iter_mut().zip(s) {
+            *d = -s;
+        }
+    };
+    match low {
+        Rule::Periodic => f.copy_within(at(n), 0),
+        Rule::Even => f.copy_within(at(1), 0),
+        Rule::Odd => neg(f, 0, 1),
+        Rule::NormalWall => {
+            f[at(1)].fill(0.0);
+            neg(f, 0, 2);
+        }
+    }
+    match high {
+        Rule::Periodic => f.copy_within(at(1), (n + 1) * block),
+        Rule::Even => f.copy_within(at(n), (n + 1) * block),
+        Rule::Odd => neg(f, n + 1, n),
+        Rule::NormalWall => f[at(n + 1)].fill(0.0),
     }
 }
 

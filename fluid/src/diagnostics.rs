@@ -9,7 +9,9 @@ pub struct StageTimings {
     pub momentum_s: f64,
     /// Pressure projection: divergence, Poisson solve(s), velocity correction.
     pub pressure_s: f64,
-    /// Of `pressure_s`, the time inside the direct Poisson solver.
+    /// Of `pressure_s`, the time inside the direct Poisson solver (for the direct and
+    /// Dodd–Ferrante projections this includes writing the right-hand side into the solver's
+    /// planes — the divergence, or a copy — which is fused into its first pass).
     pub poisson_s: f64,
     /// End-of-step diagnostics and acceleration.
     pub diagnostics_s: f64,

@@ -27,21 +27,27 @@ pub fn plane_max(g: &Grid, partials: &mut [f64], f: impl Fn(usize) -> f64 + Sync
 /// Writes `factor`·∇·u into the Poisson B layout `[j][k][i]`.
 pub fn divergence_into_b(g: &Grid, vel: &FaceField, factor: f64, b: &mut [f64]) {
     let [nx, _, nz] = g.n;
+    b.par_chunks_mut(nx * nz)
+        .enumerate()
+        .for_each(|(j, plane)| divergence_plane(g, vel, factor, j, plane));
+}
+
+/// Plane `j` of [`divergence_into_b`] (`plane` = the nx·nz values `[k][i]` of that y index).
+pub fn divergence_plane(g: &Grid, vel: &FaceField, factor: f64, j: usize, plane: &mut [f64]) {
+    let [nx, _, nz] = g.n;
     let s = g.strides();
     let f = factor / g.dx_m;
     let [u, v, w] = [&vel.c[0], &vel.c[1], &vel.c[2]];
-    b.par_chunks_mut(nx * nz).enumerate().for_each(|(j, plane)| {
-        for k in 0..nz {
-            let out = &mut plane[k * nx..][..nx];
-            let c = g.index(0, j, k);
-            let (u0, u1) = (&u[c..c + nx], &u[c + 1..c + 1 + nx]);
-            let (v0, v1) = (&v[c..c + nx], &v[c + s[1]..c + s[1] + nx]);
-            let (w0, w1) = (&w[c..c + nx], &w[c + s[2]..c + s[2] + nx]);
-            for i in 0..nx {
-                out[i] = f * (u1[i] - u0[i] + v1[i] - v0[i] + w1[i] - w0[i]);
-            }
+    for k in 0..nz {
+        let out = &mut plane[k * nx..][..nx];
+        let c = g.index(0, j, k);
+        let (u0, u1) = (&u[c..c + nx], &u[c + 1..c + 1 + nx]);
+        let (v0, v1) = (&v[c..c + nx], &v[c + s[1]..c + s[1] + nx]);
+        let (w0, w1) = (&w[c..c + nx], &w[c + s[2]..c + s[2] + nx]);
+        for i in 0..nx {
+            out[i] = f * (u1[i] - u0[i] + v1[i] - v0[i] + w1[i] - w0[i]);
         }
-    });
+    }
 }
 
 /// Padded-index ranges (inclusive start, exclusive end) of the unknown faces of component
@@ -96,7 +102,8 @@ pub enum Correction<'a> {
     },
 }
 
-/// u_c −= coef·(weighted ∂p/∂x_c) at every unknown face (wall faces stay 0).
+/// u_c −= coef·(weighted ∂p/∂x_c) at every unknown face (wall faces stay 0); the three
+/// components in one pass over the pressure (per z-plane, per row: u, v, w in turn).
 pub fn correct_velocity(
     g: &Grid,
     b: &Boundaries,
@@ -107,53 +114,122 @@ pub fn correct_velocity(
 ) {
     let s = g.strides();
     let k = coef / g.dx_m;
-    for comp in 0..3 {
-        let r = face_ranges(g, b, comp);
-        let off = s[comp];
-        let len = r[0].1 - r[0].0;
-        vel.c[comp].par_chunks_mut(s[2]).enumerate().for_each(|(kp, plane)| {
-            if kp < r[2].0 || kp >= r[2].1 {
-                return;
-            }
+    let ranges = [face_ranges(g, b, 0), face_ranges(g, b, 1), face_ranges(g, b, 2)];
+    let [u, v, w] = &mut vel.c;
+    u.par_chunks_mut(s[2])
+        .zip(v.par_chunks_mut(s[2]).zip(w.par_chunks_mut(s[2])))
+        .enumerate()
+        .for_each(|(kp, (pu, (pv, pw)))| {
             let pk = kp * s[2];
-            for jp in r[1].0..r[1].1 {
-                let lo = jp * s[1] + r[0].0;
-                let c = pk + lo;
-                let out = &mut plane[lo..lo + len];
-                let (pc, pm) = (&p[c..c + len], &p[c - off..c - off + len]);
-                match how {
-                    Correction::Uniform { beta0 } => {
-                        let kb = k * beta0;
-                        for i in 0..len {
-                            out[i] -= kb * (pc[i] - pm[i]);
-                        }
+            let mut planes = [pu, pv, pw];
+            for jp in 1..=g.n[1] {
+                for (comp, plane) in planes.iter_mut().enumerate() {
+                    let r = ranges[comp];
+                    if kp < r[2].0 || kp >= r[2].1 || jp < r[1].0 || jp >= r[1].1 {
+                        continue;
                     }
-                    Correction::Variable { beta } => {
-                        let bf = &beta.c[comp][c..c + len];
-                        for i in 0..len {
-                            out[i] -= k * bf[i] * (pc[i] - pm[i]);
+                    let off = s[comp];
+                    let len = r[0].1 - r[0].0;
+                    let lo = jp * s[1] + r[0].0;
+                    let c = pk + lo;
+                    let out = &mut plane[lo..lo + len];
+                    let (pc, pm) = (&p[c..c + len], &p[c - off..c - off + len]);
+                    match how {
+                        Correction::Uniform { beta0 } => {
+                            let kb = k * beta0;
+                            for i in 0..len {
+                                out[i] -= kb * (pc[i] - pm[i]);
+                            }
                         }
-                    }
-                    Correction::Split { beta0, beta, phat } => {
-                        let bf = &beta.c[comp][c..c + len];
-                        let (hc, hm) = (&phat[c..c + len], &phat[c - off..c - off + len]);
-                        for i in 0..len {
-                            out[i] -=
-                                k * (beta0 * (pc[i] - pm[i]) + (bf[i] - beta0) * (hc[i] - hm[i]));
+                        Correction::Variable { beta } => {
+                            let bf = &beta.c[comp][c..c + len];
+                            for i in 0..len {
+                                out[i] -= k * bf[i] * (pc[i] - pm[i]);
+                            }
+                        }
+                        Correction::Split { beta0, beta, phat } => {
+                            let bf = &beta.c[comp][c..c + len];
+                            let (hc, hm) = (&phat[c..c + len], &phat[c - off..c - off + len]);
+                            for i in 0..len {
+                                out[i] -= k
+                                    * (beta0 * (pc[i] - pm[i]) + (bf[i] - beta0) * (hc[i] - hm[i]));
+                            }
                         }
                     }
                 }
             }
         });
-    }
 }
 
 /// out = ∇·((β − shift)∇p) at cell centres (interior only), β = 1/ρ̄_face from [`face_beta`].
 pub fn div_beta_grad(g: &Grid, beta: &FaceField, p: &[f64], shift: f64, out: &mut [f64]) {
     let s = g.strides();
     let [nx, ny, nz] = g.n;
+    out.par_chunks_mut(s[2]).enumerate().for_each(|(kp, plane)| {
+        if kp < 1 || kp > nz {
+            return;
+        }
+        let pk = kp * s[2];
+        for jp in 1..=ny {
+            let lo = 1 + jp * s[1];
+            let o = &mut plane[lo..lo + nx];
+            div_beta_grad_row(g, beta, p, shift, pk + lo, |i, v| o[i] = v);
+        }
+    });
+}
+
+/// ∇·((β − shift)∇p) along the row of `nx` cells starting at padded index `c`, handed to
+/// `emit(i, value)` cell by cell.
+#[inline(always)]
+fn div_beta_grad_row(
+    g: &Grid,
+    beta: &FaceField,
+    p: &[f64],
+    shift: f64,
+    c: usize,
+    mut emit: impl FnMut(usize, f64),
+) {
+    let s = g.strides();
+    let n = g.n[0];
     let inv = 1.0 / (g.dx_m * g.dx_m);
     let [bx, by, bz] = [&beta.c[0][..], &beta.c[1][..], &beta.c[2][..]];
+    let row = |a, o| crate::momentum::row(a, c as isize + o, n);
+    let (sx, sy, sz) = (s[0] as isize, s[1] as isize, s[2] as isize);
+    let (pc, pxp, pxm, pyp, pym, pzp, pzm) =
+        (row(p, 0), row(p, sx), row(p, -sx), row(p, sy), row(p, -sy), row(p, sz), row(p, -sz));
+    let (bxm, bxp, bym, byp, bzm, bzp) =
+        (row(bx, 0), row(bx, sx), row(by, 0), row(by, sy), row(bz, 0), row(bz, sz));
+    for i in 0..n {
+        let pi = pc[i];
+        emit(
+            i,
+            inv * ((bxp[i] - shift) * (pxp[i] - pi) - (bxm[i] - shift) * (pi - pxm[i])
+                + (byp[i] - shift) * (pyp[i] - pi)
+                - (bym[i] - shift) * (pi - pym[i])
+                + (bzp[i] - shift) * (pzp[i] - pi)
+                - (bzm[i] - shift) * (pi - pzm[i])),
+        );
+    }
+}
+
+/// The Dodd–Ferrante right-hand side `div_factor`·∇·u + `add_factor`·∇·((β − β0)∇p̂) at the
+/// interior cells of padded `out`, in one pass over contiguous rows (the Poisson solver's
+/// B-layout fill then gathers a single array). Same values, in the same operation order, as
+/// [`divergence_into_b`] followed by [`add_padded_to_b`] of [`div_beta_grad`]'s output.
+pub fn split_rhs_padded(
+    g: &Grid,
+    vel: &FaceField,
+    div_factor: f64,
+    beta: &FaceField,
+    phat: &[f64],
+    beta0: f64,
+    add_factor: f64,
+    out: &mut [f64],
+) {
+    let s = g.strides();
+    let [nx, ny, nz] = g.n;
+    let f = div_factor / g.dx_m;
+    let [u, v, w] = [&vel.c[0], &vel.c[1], &vel.c[2]];
     out.par_chunks_mut(s[2]).enumerate().for_each(|(kp, plane)| {
         if kp < 1 || kp > nz {
             return;
@@ -162,32 +238,25 @@ pub fn div_beta_grad(g: &Grid, beta: &FaceField, p: &[f64], shift: f64, out: &mu
         for jp in 1..=ny {
             let lo = 1 + jp * s[1];
             let c = pk + lo;
-            let n = nx;
-            let row = |a, o| crate::momentum::row(a, c as isize + o, n);
-            let (sx, sy, sz) = (s[0] as isize, s[1] as isize, s[2] as isize);
-            let (pc, pxp, pxm, pyp, pym, pzp, pzm) = (
-                row(p, 0),
-                row(p, sx),
-                row(p, -sx),
-                row(p, sy),
-                row(p, -sy),
-                row(p, sz),
-                row(p, -sz),
-            );
-            let (bxm, bxp, bym, byp, bzm, bzp) =
-                (row(bx, 0), row(bx, sx), row(by, 0), row(by, sy), row(bz, 0), row(bz, sz));
-            let o = &mut plane[lo..lo + n];
-            for i in 0..n {
-                let pi = pc[i];
-                o[i] = inv
-                    * ((bxp[i] - shift) * (pxp[i] - pi) - (bxm[i] - shift) * (pi - pxm[i])
-                        + (byp[i] - shift) * (pyp[i] - pi)
-                        - (bym[i] - shift) * (pi - pym[i])
-                        + (bzp[i] - shift) * (pzp[i] - pi)
-                        - (bzm[i] - shift) * (pi - pzm[i]));
+            let out = &mut plane[lo..lo + nx];
+            let (u0, u1) = (&u[c..c + nx], &u[c + 1..c + 1 + nx]);
+            let (v0, v1) = (&v[c..c + nx], &v[c + s[1]..c + s[1] + nx]);
+            let (w0, w1) = (&w[c..c + nx], &w[c + s[2]..c + s[2] + nx]);
+            for i in 0..nx {
+                out[i] = f * (u1[i] - u0[i] + v1[i] - v0[i] + w1[i] - w0[i]);
             }
+            div_beta_grad_row(g, beta, phat, beta0, c, |i, d| out[i] += add_factor * d);
         }
     });
+}
+
+/// Plane `j` of [`padded_to_b`] with factor 1 (a copy of the interior rows of y index j).
+pub fn padded_plane_to_b(g: &Grid, src: &[f64], j: usize, plane: &mut [f64]) {
+    let [nx, _, nz] = g.n;
+    for k in 0..nz {
+        let o = g.index(0, j, k);
+        plane[k * nx..][..nx].copy_from_slice(&src[o..o + nx]);
+    }
 }
 
 /// Copies the B-layout array `b` (times `factor`) into the interior of padded `dst`.

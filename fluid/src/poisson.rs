@@ -367,8 +367,19 @@ impl PoissonSolver {
         self.solve_helmholtz(0.0);
     }
 
+    /// Solves ∇²p = f with f written plane by plane by `fill(j, plane)` (plane = the nx·nz
+    /// values `[k][i]` of y index j in B layout) just before that plane is transformed, so
+    /// the right-hand side is not stored and re-read; the solution is in the B array.
+    pub fn solve_filled(&mut self, fill: impl Fn(usize, &mut [f64]) + Sync) {
+        self.solve_inner(0.0, Some(&fill));
+    }
+
     /// Solves (∇² − λ)x = f in place in the B array, λ ≥ 0 in 1/m².
     pub fn solve_helmholtz(&mut self, lambda: f64) {
+        self.solve_inner(lambda, None::<&fn(usize, &mut [f64])>);
+    }
+
+    fn solve_inner<F: Fn(usize, &mut [f64]) + Sync>(&mut self, lambda: f64, fill: Option<&F>) {
         let shift = lambda * self.dx2;
         let ky = self.ky;
         let [nx, ny, nz] = self.n;
@@ -381,14 +392,19 @@ impl PoissonSolver {
         let per_a = nz.div_ceil(GROUPS);
 
         // 1. Forward x and z transforms on every x–z plane (B layout).
-        self.b.par_chunks_mut(per_b * plane_b).zip(self.scratch.par_iter_mut()).for_each(
-            |(chunk, s)| {
-                for plane in chunk.chunks_mut(plane_b) {
+        self.b
+            .par_chunks_mut(per_b * plane_b)
+            .zip(self.scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(g, (chunk, s))| {
+                for (jj, plane) in chunk.chunks_mut(plane_b).enumerate() {
+                    if let Some(fill) = fill {
+                        fill(g * per_b + jj, plane);
+                    }
                     tx.lines(plane, nz, |r| r * nx, 1, true, s);
                     tz.lines(plane, nx, |c| c, nx, true, s);
                 }
-            },
-        );
+            });
 
         // 2. Transpose B → A and solve along y for every (kx, kz) mode.
         let b = &self.b;

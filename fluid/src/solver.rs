@@ -4,8 +4,10 @@
 //! forward-Euler stage):
 //! 1. fill the ghost layers of u;
 //! 2. SGS (if enabled): eddy viscosity ν_t and the SGS stress divergence;
-//! 3. momentum right-hand side H_s = −C(u) + μ∇²u/ρ̄ + (ρ̄−ρ)g/ρ̄ + ρUΩcos(Ωt_s)/ρ̄ + F/ρ̄;
-//! 4. predictor u* = u + Δt(γ_s H_s + ζ_s H_{s−1});
+//! 3. momentum right-hand side H_s = −C(u) + μ∇²u/ρ̄ + (ρ̄−ρ)g/ρ̄ + ρUΩcos(Ωt_s)/ρ̄ + F/ρ̄
+//!    (+ the SGS stress divergence);
+//! 4. predictor u* = u + Δt(γ_s H_s + ζ_s H_{s−1}) (explicit viscosity: in the same pass as 3,
+//!    face by face, written to scratch and swapped with the state's velocity);
 //! 5. projection with coefficient α_sΔt (direct, Dodd–Ferrante or PCG);
 //!
 //! and after the stages: diagnostics and the fluid acceleration
@@ -57,6 +59,8 @@ pub struct FluidSolver {
     h: FaceField,
     h_prev: FaceField,
     accel: FaceField,
+    /// The predicted velocity u* (swapped with the state's velocity after the fused pass).
+    vel_next: FaceField,
     nu_t: Vec<f64>,
     poisson: PoissonSolver,
     work: Vec<f64>,
@@ -122,6 +126,7 @@ impl FluidSolver {
             implicit: (params.viscous == ViscousTreatment::CrankNicolson)
                 .then(|| ImplicitViscosity::new(&grid, &bounds)),
             accel: FaceField::zeros(&grid),
+            vel_next: FaceField::zeros(&grid),
             nu_t,
             work: vec![0.0; n],
             phat: if uses_df { vec![0.0; n] } else { Vec::new() },
@@ -225,36 +230,7 @@ impl FluidSolver {
             }
             tm.sgs_s += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            self.momentum_rhs(state, force, state.t_s + c * dt_s, conv_w);
-            if self.params.smagorinsky.is_some() {
-                sgs::add_stress_divergence(
-                    &self.grid,
-                    &self.bounds,
-                    &state.velocity_m_s,
-                    &self.nu_t,
-                    &mut self.h,
-                );
-            }
-            match self.implicit.as_mut() {
-                None => self.predictor(state, dt_s * gamma, dt_s * zeta),
-                Some(imp) => {
-                    let c = 0.5 * (gamma + zeta) * dt_s * self.params.kinematic_viscosity_m2_s;
-                    if c > 0.0 {
-                        imp.predictor(
-                            &self.grid,
-                            &self.bounds,
-                            &mut state.velocity_m_s,
-                            &self.h,
-                            &self.h_prev,
-                            dt_s * gamma,
-                            dt_s * zeta,
-                            c,
-                        );
-                    } else {
-                        self.predictor(state, dt_s * gamma, dt_s * zeta);
-                    }
-                }
-            }
+            self.momentum_predictor(state, force, state.t_s + c * dt_s, conv_w, gamma, zeta, dt_s);
             tm.momentum_s += t.elapsed().as_secs_f64();
             let t = Instant::now();
             self.project_stage(state, (gamma + zeta) * dt_s, density, &mut diag, &mut tm)?;
@@ -346,8 +322,22 @@ impl FluidSolver {
                 return;
             }
             for jp in 1..=g.n[1] {
-                for ip in 1..=g.n[0] {
-                    let id = ip + jp * s[1] + kp * s[2];
+                let o = 1 + jp * s[1] + kp * s[2];
+                let row = o..o + g.n[0];
+                // Fast path: the whole row valid (min/max are exact in any order); else the
+                // cell-by-cell scan that finds the first bad value.
+                let (ok, lo, hi) = row_check(
+                    &rho[row.clone()],
+                    force.map(|f| {
+                        [&f.c[0][row.clone()], &f.c[1][row.clone()], &f.c[2][row.clone()]]
+                    }),
+                );
+                if ok {
+                    out[0] = out[0].min(lo);
+                    out[1] = out[1].max(hi);
+                    continue;
+                }
+                for id in row {
                     let r = rho[id];
                     if !(r.is_finite() && r > 0.0) && out[2] < 0.0 {
                         *out = [out[0], out[1], id as f64, 0.0];
@@ -435,7 +425,19 @@ impl FluidSolver {
         bc::fill_scalar(&self.grid, &self.bounds, &mut self.nu_t);
     }
 
-    fn momentum_rhs(&mut self, state: &FluidState, force: &ForceField, t: f64, conv_w: f64) {
+    /// Momentum right-hand side H (with the SGS stress when enabled) and the predictor
+    /// u* = u + Δt(γH + ζH_prev), explicit (fused into the same pass, u* written to the
+    /// scratch field and swapped in) or Crank–Nicolson.
+    fn momentum_predictor(
+        &mut self,
+        state: &mut FluidState,
+        force: &ForceField,
+        t: f64,
+        conv_w: f64,
+        gamma: f64,
+        zeta: f64,
+        dt: f64,
+    ) {
         let p = &self.params;
         let osc = p.oscillatory.map_or(0.0, |o| {
             let omega = 2.0 * std::f64::consts::PI / o.period_s;
@@ -448,7 +450,12 @@ impl FluidSolver {
             oscillatory_n_m3: osc,
             nu_implicit: if self.implicit.is_some() { p.kinematic_viscosity_m2_s } else { 0.0 },
         };
-        momentum::rhs(
+        let nu_t = p.smagorinsky.is_some().then_some(&self.nu_t[..]);
+        let cn = 0.5 * (gamma + zeta) * dt * p.kinematic_viscosity_m2_s;
+        let (a, b) = (dt * gamma, dt * zeta);
+        let explicit = self.implicit.is_none() || cn <= 0.0;
+        let predictor = explicit.then_some((a, b, &self.h_prev, &mut self.vel_next));
+        momentum::rhs_fused(
             &self.grid,
             &self.bounds,
             &state.velocity_m_s,
@@ -458,26 +465,20 @@ impl FluidSolver {
             &mut self.h,
             &mut self.accel,
             conv_w,
+            momentum::Fused { nu_t, predictor },
         );
-    }
-
-    fn predictor(&self, state: &mut FluidState, a: f64, b: f64) {
-        for c in 0..3 {
-            let u = &mut state.velocity_m_s.c[c];
-            let (h, hp) = (&self.h.c[c], &self.h_prev.c[c]);
-            let chunk = self.grid.strides()[2];
-            u.par_chunks_mut(chunk).zip(h.par_chunks(chunk).zip(hp.par_chunks(chunk))).for_each(
-                |(u, (h, hp))| {
-                    if b == 0.0 {
-                        for (u, h) in u.iter_mut().zip(h) {
-                            *u += a * h;
-                        }
-                    } else {
-                        for (u, (h, hp)) in u.iter_mut().zip(h.iter().zip(hp)) {
-                            *u += a * h + b * hp;
-                        }
-                    }
-                },
+        if explicit {
+            std::mem::swap(&mut state.velocity_m_s, &mut self.vel_next);
+        } else if let Some(imp) = self.implicit.as_mut() {
+            imp.predictor(
+                &self.grid,
+                &self.bounds,
+                &mut state.velocity_m_s,
+                &self.h,
+                &self.h_prev,
+                a,
+                b,
+                cn,
             );
         }
     }
@@ -497,9 +498,10 @@ impl FluidSolver {
         if !density.variable {
             // ∇²p = ρ ∇·u*/(αΔt);  u = u* − (αΔt/ρ)∇p.
             let rho_c = density.min;
-            ops::divergence_into_b(&g, &state.velocity_m_s, rho_c / coef, self.poisson.rhs_mut());
             let t = Instant::now();
-            self.poisson.solve();
+            let vel = &state.velocity_m_s;
+            self.poisson
+                .solve_filled(|j, plane| ops::divergence_plane(&g, vel, rho_c / coef, j, plane));
             tm.poisson_s += t.elapsed().as_secs_f64();
             diag.poisson_solves += 1;
             ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
@@ -516,12 +518,12 @@ impl FluidSolver {
                     .par_iter_mut()
                     .zip(state.pressure_prev_pa.par_iter().zip(state.pressure_pa.par_iter()))
                     .for_each(|(ph, (pn, pnm1))| *ph = 2.0 * pn - pnm1);
-                ops::div_beta_grad(&g, &self.beta, &self.phat, beta0, &mut self.work);
-                let rhs = self.poisson.rhs_mut();
-                ops::divergence_into_b(&g, &state.velocity_m_s, 1.0 / (coef * beta0), rhs);
-                ops::add_padded_to_b(&g, &self.work, -1.0 / beta0, rhs);
+                let (vel, beta, phat) = (&state.velocity_m_s, &self.beta, &self.phat);
+                let (f, a) = (1.0 / (coef * beta0), -1.0 / beta0);
+                ops::split_rhs_padded(&g, vel, f, beta, phat, beta0, a, &mut self.work);
+                let work = &self.work;
                 let t = Instant::now();
-                self.poisson.solve();
+                self.poisson.solve_filled(|j, plane| ops::padded_plane_to_b(&g, work, j, plane));
                 tm.poisson_s += t.elapsed().as_secs_f64();
                 diag.poisson_solves += 1;
                 ops::b_to_padded(&g, self.poisson.solution(), 1.0, &mut state.pressure_pa);
@@ -634,12 +636,6 @@ impl FluidSolver {
         acceleration: bool,
     ) -> Result<(), FluidError> {
         self.fill_velocity_ghosts(state);
-        for c in (0..3).filter(|_| acceleration) {
-            self.accel.c[c]
-                .par_iter_mut()
-                .zip(state.velocity_m_s.c[c].par_iter())
-                .for_each(|(a, u)| *a += u / dt);
-        }
         let g = self.grid;
         let s = g.strides();
         let vel = &state.velocity_m_s;
@@ -651,38 +647,87 @@ impl FluidSolver {
         // [max |u_x|, max |u_y|, max |u_z|, min positive ρ̄]. The ghosts hold copies or mirrors of
         // interior values (periodic, no-slip, free-slip), so the interior maxima and minimum are
         // those of the whole arrays.
-        self.partials2.par_iter_mut().zip(self.partials3.par_iter_mut()).enumerate().for_each(
-            |(kp, (out, comp))| {
+        // Dũ/Dt += ũⁿ⁺¹/Δt on every entry, plane by plane in the same pass.
+        let [a0, a1, a2] = &mut self.accel.c;
+        let accel =
+            a0.par_chunks_mut(s[2]).zip(a1.par_chunks_mut(s[2])).zip(a2.par_chunks_mut(s[2]));
+        self.partials2
+            .par_iter_mut()
+            .zip(self.partials3.par_iter_mut())
+            .zip(accel)
+            .enumerate()
+            .for_each(|(kp, ((out, comp), ((a0, a1), a2)))| {
+                if acceleration {
+                    for (c, a) in [a0, a1, a2].into_iter().enumerate() {
+                        let u = &vel.c[c][kp * s[2]..][..a.len()];
+                        for (a, u) in a.iter_mut().zip(u) {
+                            *a += u / dt;
+                        }
+                    }
+                }
                 *out = [0.0, 0.0, 0.0, -1.0];
                 *comp = [0.0, 0.0, 0.0, f64::INFINITY];
                 if kp < 1 || kp > g.n[2] {
                     return;
                 }
+                let nx = g.n[0];
+                // Blocks of a row: the per-face terms first (independent, vectorised), then the
+                // reductions in the original cell/component order (the KE sum is sequential).
+                const B: usize = 64;
+                let mut ke = [[0.0_f64; B]; 3];
+                let mut dv = [0.0_f64; B];
                 for jp in 1..=g.n[1] {
-                    for ip in 1..=g.n[0] {
-                        let id = ip + jp * s[1] + kp * s[2];
-                        let mut div = 0.0;
-                        for c in 0..3 {
-                            let u = vel.c[c][id];
-                            div += vel.c[c][id + s[c]] - u;
-                            comp[c] = comp[c].max(u.abs());
-                            out[2] += 0.25 * (rho[id] + rho[id - s[c]]) * u * u * vol;
-                            if !u.is_finite() && out[3] < 0.0 {
-                                out[3] = (id * 4 + c) as f64;
+                    let row0 = 1 + jp * s[1] + kp * s[2];
+                    for i0 in (0..nx).step_by(B) {
+                        let o = row0 + i0;
+                        let n = B.min(nx - i0);
+                        let rr = &rho[o..o + n];
+                        let u = [&vel.c[0][o..o + n], &vel.c[1][o..o + n], &vel.c[2][o..o + n]];
+                        let up = [
+                            &vel.c[0][o + s[0]..][..n],
+                            &vel.c[1][o + s[1]..][..n],
+                            &vel.c[2][o + s[2]..][..n],
+                        ];
+                        let rm =
+                            [&rho[o - s[0]..][..n], &rho[o - s[1]..][..n], &rho[o - s[2]..][..n]];
+                        let pr = &p[o..o + n];
+                        let (ke0, rest) = ke.split_at_mut(1);
+                        let (ke1, ke2) = rest.split_at_mut(1);
+                        let (ke0, ke1, ke2) =
+                            (&mut ke0[0][..n], &mut ke1[0][..n], &mut ke2[0][..n]);
+                        let dvb = &mut dv[..n];
+                        for i in 0..n {
+                            let mut div = 0.0;
+                            div += up[0][i] - u[0][i];
+                            div += up[1][i] - u[1][i];
+                            div += up[2][i] - u[2][i];
+                            dvb[i] = (div * inv_dx).abs();
+                            ke0[i] = 0.25 * (rr[i] + rm[0][i]) * u[0][i] * u[0][i] * vol;
+                            ke1[i] = 0.25 * (rr[i] + rm[1][i]) * u[1][i] * u[1][i] * vol;
+                            ke2[i] = 0.25 * (rr[i] + rm[2][i]) * u[2][i] * u[2][i] * vol;
+                        }
+                        let ker = [&ke0[..], &ke1[..], &ke2[..]];
+                        for i in 0..n {
+                            for c in 0..3 {
+                                let uv = u[c][i];
+                                comp[c] = comp[c].max(uv.abs());
+                                out[2] += ker[c][i];
+                                if !uv.is_finite() && out[3] < 0.0 {
+                                    out[3] = ((o + i) * 4 + c) as f64;
+                                }
                             }
+                            if rr[i] > 0.0 {
+                                comp[3] = comp[3].min(rr[i]);
+                            }
+                            if !pr[i].is_finite() && out[3] < 0.0 {
+                                out[3] = ((o + i) * 4 + 3) as f64;
+                            }
+                            out[0] = out[0].max(dvb[i]);
                         }
-                        if rho[id] > 0.0 {
-                            comp[3] = comp[3].min(rho[id]);
-                        }
-                        if !p[id].is_finite() && out[3] < 0.0 {
-                            out[3] = (id * 4 + 3) as f64;
-                        }
-                        out[0] = out[0].max((div * inv_dx).abs());
                     }
                 }
                 out[1] = comp[0].max(comp[1]).max(comp[2]);
-            },
-        );
+            });
         let mut ke = 0.0;
         for o in &self.partials2 {
             if o[3] >= 0.0 {
@@ -726,16 +771,71 @@ impl FluidSolver {
     }
 }
 
+/// Lanes of the order-independent reductions below (max/min are exact in any order).
+const LANES: usize = 8;
+
 /// max |v| over the whole array, parallel over chunks (max is order-independent).
 fn max_abs(v: &[f64], chunk: usize) -> f64 {
-    v.par_chunks(chunk)
-        .map(|c| c.iter().fold(0.0_f64, |a, x| a.max(x.abs())))
-        .reduce(|| 0.0, f64::max)
+    v.par_chunks(chunk).map(max_abs_seq).reduce(|| 0.0, f64::max)
+}
+
+/// max |x| (NaN ignored, as by `f64::max`), in independent lanes.
+fn max_abs_seq(c: &[f64]) -> f64 {
+    let mut m = [0.0_f64; LANES];
+    let mut it = c.chunks_exact(LANES);
+    for ch in &mut it {
+        for l in 0..LANES {
+            m[l] = m[l].max(ch[l].abs());
+        }
+    }
+    let r = it.remainder().iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+    m.iter().fold(r, |a, &x| a.max(x))
 }
 
 /// Smallest positive entry (ghost zeros are skipped), parallel over chunks.
 fn min_positive(v: &[f64], chunk: usize) -> f64 {
-    v.par_chunks(chunk)
-        .map(|c| c.iter().fold(f64::INFINITY, |a, &x| if x > 0.0 { a.min(x) } else { a }))
-        .reduce(|| f64::INFINITY, f64::min)
+    v.par_chunks(chunk).map(min_positive_seq).reduce(|| f64::INFINITY, f64::min)
+}
+
+/// Smallest positive entry of `c` (∞ if none), in independent lanes.
+fn min_positive_seq(c: &[f64]) -> f64 {
+    let pick = |a: f64, x: f64| if x > 0.0 { a.min(x) } else { a };
+    let mut m = [f64::INFINITY; LANES];
+    let mut it = c.chunks_exact(LANES);
+    for ch in &mut it {
+        for l in 0..LANES {
+            m[l] = pick(m[l], ch[l]);
+        }
+    }
+    let r = it.remainder().iter().fold(f64::INFINITY, |a, &x| pick(a, x));
+    m.iter().fold(r, |a, &x| a.min(x))
+}
+
+/// Whether every ρ̄ of the row is finite and > 0 and every force finite; with the row's min
+/// and max ρ̄ (meaningful only when valid).
+fn row_check(rho: &[f64], force: Option<[&[f64]; 3]>) -> (bool, f64, f64) {
+    let mut ok = true;
+    let (mut lo, mut hi) = ([f64::INFINITY; LANES], [0.0_f64; LANES]);
+    let mut it = rho.chunks_exact(LANES);
+    for ch in &mut it {
+        for l in 0..LANES {
+            let r = ch[l];
+            ok &= r.is_finite() & (r > 0.0);
+            lo[l] = lo[l].min(r);
+            hi[l] = hi[l].max(r);
+        }
+    }
+    for &r in it.remainder() {
+        ok &= r.is_finite() & (r > 0.0);
+        lo[0] = lo[0].min(r);
+        hi[0] = hi[0].max(r);
+    }
+    if let Some(f) = force {
+        for c in f {
+            ok &= c.iter().fold(true, |a, x| a & x.is_finite());
+        }
+    }
+    let lo = lo.iter().fold(f64::INFINITY, |a, &x| a.min(x));
+    let hi = hi.iter().fold(0.0_f64, |a, &x| a.max(x));
+    (ok, lo, hi)
 }
