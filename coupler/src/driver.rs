@@ -816,6 +816,9 @@ fn drive<F: FluidBackend, D: DemBackend>(
 ) -> Result<DriveResult, Failure> {
     let DriveSpec { duration, outputs: spec, outputs_state, viz_every, mut plan } = run;
     let mut c = c.map_err(|e| (e, 0, 0.0))?;
+    if c.steps() > 0 {
+        progress.resume_from(c.t_s(), c.steps());
+    }
     if viz_every > 0
         && let Some(o) = spec.as_ref()
     {

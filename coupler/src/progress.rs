@@ -18,6 +18,9 @@ pub trait ProgressSink: Send {
     fn note(&mut self, text: &str);
     /// The stage ended at simulated time `time_s` after `steps` steps.
     fn end(&mut self, time_s: f64, steps: u64);
+    /// The stage starts at `time_s` after `steps` steps (a resumed run): speeds and the ETA
+    /// count from there. Default: ignored.
+    fn resume_from(&mut self, _time_s: f64, _steps: u64) {}
 }
 
 /// How progress is shown.
@@ -50,6 +53,9 @@ pub struct Progress {
     end_time_s: f64,
     started: Instant,
     last_line: Instant,
+    /// Where a resumed stage started (simulated time, steps, when): rates and the ETA count
+    /// from there, so a resumed run reports its own speed. `None`: from zero at `begin`.
+    base: Option<(f64, u64, Instant)>,
 }
 
 /// Resolution of the bar: the simulated time is mapped to this many ticks.
@@ -80,15 +86,19 @@ impl Progress {
             end_time_s: 0.0,
             started: now,
             last_line: now,
+            base: None,
         }
     }
 
     fn status(&self, time_s: f64, steps: u64) -> (String, f64) {
-        let wall = self.started.elapsed().as_secs_f64();
-        let rate = if wall > 0.0 { steps as f64 / wall } else { 0.0 };
-        let frac =
-            if self.end_time_s > 0.0 { (time_s / self.end_time_s).clamp(0.0, 1.0) } else { 0.0 };
-        let eta = if frac > 0.0 { wall * (1.0 - frac) / frac } else { f64::NAN };
+        let (t0, n0, since) = self.base.unwrap_or((0.0, 0, self.started));
+        let wall = since.elapsed().as_secs_f64();
+        let rate = if wall > 0.0 { (steps - n0.min(steps)) as f64 / wall } else { 0.0 };
+        let fraction = |t: f64| {
+            if self.end_time_s > 0.0 { (t / self.end_time_s).clamp(0.0, 1.0) } else { 0.0 }
+        };
+        let (frac, done) = (fraction(time_s), fraction(time_s) - fraction(t0));
+        let eta = if done > 0.0 { wall * (1.0 - frac) / done } else { f64::NAN };
         (
             format!(
                 "t = {time_s:.4}/{:.4} s, {steps} steps, {rate:.1} steps/s, ETA {}",
@@ -106,6 +116,7 @@ impl ProgressSink for Progress {
         self.end_time_s = end_time_s;
         self.started = Instant::now();
         self.last_line = self.started;
+        self.base = None;
         match self.mode {
             ProgressMode::Bar => {
                 let bar = ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr());
@@ -144,6 +155,10 @@ impl ProgressSink for Progress {
         }
     }
 
+    fn resume_from(&mut self, time_s: f64, steps: u64) {
+        self.base = Some((time_s, steps, Instant::now()));
+    }
+
     fn note(&mut self, text: &str) {
         match (&self.bar, self.mode) {
             (Some(bar), ProgressMode::Bar) => bar.println(text),
@@ -157,10 +172,14 @@ impl ProgressSink for Progress {
 
     fn end(&mut self, time_s: f64, steps: u64) {
         let wall = self.started.elapsed().as_secs_f64();
+        // A resumed stage started at its saved step: its speed counts its own steps.
+        let own = steps.saturating_sub(self.base.map_or(0, |(_, n, _)| n));
+        let resumed =
+            if own == steps { String::new() } else { format!(", {own} of them in this run") };
         let line = format!(
-            "[{}] done: t = {time_s:.4} s, {steps} steps in {wall:.1} s wall ({:.1} steps/s)",
+            "[{}] done: t = {time_s:.4} s, {steps} steps{resumed} in {wall:.1} s wall ({:.1} steps/s)",
             self.stage,
-            if wall > 0.0 { steps as f64 / wall } else { 0.0 }
+            if wall > 0.0 { own as f64 / wall } else { 0.0 }
         );
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
