@@ -67,28 +67,25 @@ fn particles() -> Vec<ParticleSpec> {
 
 type Sides = (Box<dyn FluidBackend>, Box<dyn DemBackend>);
 
-fn sides(threads: bool) -> Sides {
+/// Fresh built-in sides for the scene (each on its own thread if `threads`), and its step
+/// options.
+fn sides(threads: bool) -> (Sides, coupler::driver::StepOptions) {
     let dir = std::env::temp_dir();
     let loaded = coupler::scene::from_text(SCENE, coupler::scene::SceneOrigin::Text, &dir)
         .expect("scene is valid");
-    let (setup, _) = setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup");
+    let (setup, opts) =
+        setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup");
     let f = build_fluid(&setup).expect("fluid");
     let d = build_dem(&setup).expect("dem");
-    if threads {
+    let sides: Sides = if threads {
         (
             Box::new(FluidThread::spawn(f).expect("thread")),
             Box::new(DemThread::spawn(d).expect("thread")),
         )
     } else {
         (Box::new(f), Box::new(d))
-    }
-}
-
-fn opts() -> coupler::driver::StepOptions {
-    let dir = std::env::temp_dir();
-    let loaded = coupler::scene::from_text(SCENE, coupler::scene::SceneOrigin::Text, &dir)
-        .expect("scene is valid");
-    setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup").1
+    };
+    (sides, opts)
 }
 
 fn steps(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>, n: u64) {
@@ -121,8 +118,8 @@ fn checkpoint(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>) -> C
 }
 
 fn check(threads: bool) {
-    let (f, d) = sides(threads);
-    let mut straight = Coupling::start(f, d, opts(), None).expect("starts");
+    let ((f, d), opts) = sides(threads);
+    let mut straight = Coupling::start(f, d, opts, None).expect("starts");
     steps(&mut straight, 12);
     // Through the file format too: encode, decode.
     let saved = checkpoint(&mut straight);
@@ -134,8 +131,8 @@ fn check(threads: bool) {
     steps(&mut straight, 12);
     let end_a = checkpoint(&mut straight);
 
-    let (f, d) = sides(threads);
-    let mut resumed = Coupling::resume(f, d, opts(), None, saved).expect("resumes");
+    let ((f, d), opts) = sides(threads);
+    let mut resumed = Coupling::resume(f, d, opts, None, saved).expect("resumes");
     assert_eq!(resumed.steps(), 12);
     steps(&mut resumed, 12);
     let end_b = checkpoint(&mut resumed);

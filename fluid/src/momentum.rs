@@ -80,36 +80,13 @@ pub fn rhs_fused(
     let chunk = s[2];
     let rows = g.padded()[1];
     let nu_t = fused.nu_t;
-    let k0 = Kernel::<0> {
-        g: *g,
-        r: face_ranges(g, b, 0),
-        vel,
-        rho,
-        force: &force.c[0],
-        t: terms,
-        conv_weight,
-        nu_t,
-    };
-    let k1 = Kernel::<1> {
-        g: *g,
-        r: face_ranges(g, b, 1),
-        vel,
-        rho,
-        force: &force.c[1],
-        t: terms,
-        conv_weight,
-        nu_t,
-    };
-    let k2 = Kernel::<2> {
-        g: *g,
-        r: face_ranges(g, b, 2),
-        vel,
-        rho,
-        force: &force.c[2],
-        t: terms,
-        conv_weight,
-        nu_t,
-    };
+    let kernel = |c| (face_ranges(g, b, c), &force.c[c]);
+    let (r0, f0) = kernel(0);
+    let (r1, f1) = kernel(1);
+    let (r2, f2) = kernel(2);
+    let k0 = Kernel::<0> { g: *g, r: r0, vel, rho, force: f0, t: terms, conv_weight, nu_t };
+    let k1 = Kernel::<1> { g: *g, r: r1, vel, rho, force: f1, t: terms, conv_weight, nu_t };
+    let k2 = Kernel::<2> { g: *g, r: r2, vel, rho, force: f2, t: terms, conv_weight, nu_t };
     let [h0, h1, h2] = &mut h.c;
     let [a0, a1, a2] = &mut accel.c;
     // One pass over the z-planes; per row the three components in turn, so that the velocity

@@ -177,19 +177,13 @@ impl DemAdapter {
 
     fn kinematics(&self, step: u64) -> ParticleKinematics {
         let p = &self.particles;
-        let flat = |v: &[Vec3]| -> Vec<f64> { v.iter().flat_map(|x| [x.x, x.y, x.z]).collect() };
         ParticleKinematics {
             step,
             ids: self.ids.clone().into(),
             positions_m: flat(&p.position_m).into(),
             velocities_m_s: flat(&p.velocity_m_s).into(),
             angular_velocities_rad_s: flat(&p.omega_rad_s).into(),
-            orientations: p
-                .orientation
-                .iter()
-                .flat_map(|q| [q.coords.x, q.coords.y, q.coords.z, q.coords.w])
-                .collect::<Vec<_>>()
-                .into(),
+            orientations: flat_quats(&p.orientation).into(),
         }
     }
 }
@@ -231,10 +225,7 @@ impl DemBackend for DemAdapter {
         s.put_f64s("position_m", flat(&p.position_m));
         s.put_f64s("velocity_m_s", flat(&p.velocity_m_s));
         s.put_f64s("omega_rad_s", flat(&p.omega_rad_s));
-        s.put_f64s(
-            "orientation_ijkw",
-            p.orientation.iter().flat_map(|q| q.coords.iter().copied()).collect(),
-        );
+        s.put_f64s("orientation_ijkw", flat_quats(&p.orientation));
         if let Some(h) = p.contacts.history() {
             s.put_u32s("contact_pairs", h.pairs.iter().flatten().copied().collect());
             s.put_f64s("contact_xi_m", flat(&h.xi));
@@ -381,6 +372,11 @@ impl DemBackend for DemAdapter {
 /// Vectors as a flat x, y, z array.
 fn flat(v: &[Vec3]) -> Vec<f64> {
     v.iter().flat_map(|x| [x.x, x.y, x.z]).collect()
+}
+
+/// Unit quaternions as a flat i, j, k, w array.
+fn flat_quats(q: &[dem::Quat]) -> Vec<f64> {
+    q.iter().flat_map(|q| [q.coords.x, q.coords.y, q.coords.z, q.coords.w]).collect()
 }
 
 /// A flat x, y, z array as vectors (the length is checked by the caller).
