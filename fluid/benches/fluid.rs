@@ -75,6 +75,7 @@ fn bench(
     let smagorinsky = std::env::var("FLUID_BENCH_SGS").is_ok().then_some(fluid::Smagorinsky {
         cs: 0.1,
         van_driest: bounds.low[1] == fluid::BoundaryKind::NoSlip,
+        ..fluid::Smagorinsky::default()
     });
     let params = FluidParams { threads, smagorinsky, ..FluidParams::default() };
     let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");

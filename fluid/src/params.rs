@@ -8,15 +8,17 @@ pub struct Smagorinsky {
     /// Smagorinsky constant C_s (dimensionless). Default 0.1 (channel-flow value; 0.17 is the
     /// isotropic-turbulence value).
     pub cs: f64,
-    /// Van Driest damping f_vD = 1 − exp(−y⁺/A⁺), A⁺ = 26, with y⁺ from the distance to the
-    /// nearest no-slip wall normal to y and the plane-averaged wall shear of that wall.
-    /// Default false.
+    /// Van Driest damping f_vD = 1 − exp(−y⁺/A⁺), with y⁺ from the distance to the nearest
+    /// no-slip wall normal to y and the plane-averaged wall shear of that wall. Default false.
     pub van_driest: bool,
+    /// Van Driest constant A⁺, the damping length in wall units (dimensionless). Default 26
+    /// (van Driest 1956, the smooth-wall value).
+    pub van_driest_a_plus: f64,
 }
 
 impl Default for Smagorinsky {
     fn default() -> Self {
-        Self { cs: 0.1, van_driest: false }
+        Self { cs: 0.1, van_driest: false, van_driest_a_plus: 26.0 }
     }
 }
 
@@ -168,6 +170,17 @@ impl FluidParams {
             && !(s.cs.is_finite() && s.cs >= 0.0 && s.cs <= 1.0)
         {
             return Err(bad("smagorinsky.cs", s.cs, "0 ..= 1", "typical values are 0.1–0.2"));
+        }
+        if let Some(s) = self.smagorinsky
+            && s.van_driest
+            && !(s.van_driest_a_plus.is_finite() && s.van_driest_a_plus > 0.0)
+        {
+            return Err(bad(
+                "smagorinsky.van_driest_a_plus",
+                s.van_driest_a_plus,
+                "finite and > 0",
+                "damping length in wall units, 25–26 for a smooth wall",
+            ));
         }
         if let Some(o) = self.oscillatory {
             if !o.amplitude_m_s.is_finite() {

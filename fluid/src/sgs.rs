@@ -11,9 +11,6 @@ use crate::grid::{Axis, Boundaries, BoundaryKind, Grid};
 use crate::ops::face_ranges;
 use crate::state::FaceField;
 
-/// Van Driest constant A⁺.
-pub const VAN_DRIEST_A_PLUS: f64 = 26.0;
-
 /// Friction velocities u_τ of the low and high y walls (0 if that wall is not no-slip), from the
 /// plane-averaged wall shear ν·|∂u_t/∂y| (one-sided, ghost = −interior gives 2u_t/Δ).
 pub fn friction_velocities(g: &Grid, b: &Boundaries, vel: &FaceField, nu: f64) -> [f64; 2] {
@@ -38,14 +35,26 @@ pub fn friction_velocities(g: &Grid, b: &Boundaries, vel: &FaceField, nu: f64) -
     out
 }
 
+/// Van Driest damping f_vD = 1 − exp(−y⁺/A⁺) near the no-slip walls normal to y.
+#[derive(Debug, Clone, Copy)]
+pub struct VanDriest {
+    /// Friction velocities u_τ of the low and high y walls, m/s ([`friction_velocities`]).
+    pub utau_m_s: [f64; 2],
+    /// Molecular kinematic viscosity ν, m²/s.
+    pub nu_m2_s: f64,
+    /// Which y walls (low, high) are no-slip ([`no_slip_y`]).
+    pub walls: [bool; 2],
+    /// Van Driest constant A⁺ (dimensionless).
+    pub a_plus: f64,
+}
+
 /// Computes ν_t (m²/s) at every interior cell centre into `nu_t`; velocity ghosts must be
-/// filled. `utau` = friction velocities of the y walls for van Driest damping (`None` = off).
-/// Returns the maximum ν_t.
+/// filled. `damping`: van Driest damping at the y walls (`None` = off). Returns the maximum ν_t.
 pub fn eddy_viscosity(
     g: &Grid,
     vel: &FaceField,
     cs: f64,
-    damping: Option<([f64; 2], f64, [bool; 2])>,
+    damping: Option<VanDriest>,
     nu_t: &mut [f64],
     partials: &mut [f64],
 ) -> f64 {
@@ -63,7 +72,7 @@ pub fn eddy_viscosity(
             for jp in 1..=ny {
                 let f = match damping {
                     None => 1.0,
-                    Some((utau, nu, walls)) => {
+                    Some(VanDriest { utau_m_s: utau, nu_m2_s: nu, walls, a_plus }) => {
                         let y_lo = (jp as f64 - 0.5) * g.dx_m;
                         let y_hi = (ny as f64 - jp as f64 + 0.5) * g.dx_m;
                         let mut yplus = f64::INFINITY;
@@ -73,7 +82,7 @@ pub fn eddy_viscosity(
                         if walls[1] && nu > 0.0 {
                             yplus = yplus.min(y_hi * utau[1] / nu);
                         }
-                        1.0 - (-yplus / VAN_DRIEST_A_PLUS).exp()
+                        1.0 - (-yplus / a_plus).exp()
                     }
                 };
                 let c2 = l2 * f * f;

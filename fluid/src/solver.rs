@@ -407,12 +407,11 @@ impl FluidSolver {
     fn subgrid_viscosity(&mut self, state: &FluidState) {
         let Some(sm) = self.params.smagorinsky else { return };
         let nu = self.params.kinematic_viscosity_m2_s;
-        let damping = sm.van_driest.then(|| {
-            (
-                sgs::friction_velocities(&self.grid, &self.bounds, &state.velocity_m_s, nu),
-                nu,
-                sgs::no_slip_y(&self.bounds),
-            )
+        let damping = sm.van_driest.then(|| sgs::VanDriest {
+            utau_m_s: sgs::friction_velocities(&self.grid, &self.bounds, &state.velocity_m_s, nu),
+            nu_m2_s: nu,
+            walls: sgs::no_slip_y(&self.bounds),
+            a_plus: sm.van_driest_a_plus,
         });
         self.nu_t_max = sgs::eddy_viscosity(
             &self.grid,

@@ -50,7 +50,7 @@ fn setup(
         threads,
         pressure_solver: solver,
         viscous,
-        smagorinsky: Some(Smagorinsky { cs: 0.17, van_driest: true }),
+        smagorinsky: Some(Smagorinsky { cs: 0.17, van_driest: true, van_driest_a_plus: 26.0 }),
         ..FluidParams::default()
     };
     let s = FluidSolver::new(grid, Boundaries::sheet_flow(), params).expect("solver");

@@ -178,6 +178,7 @@ pub fn setup_from_scene(
         fp.smagorinsky = Some(Smagorinsky {
             cs: s.fluid.les.smagorinsky_cs,
             van_driest: s.fluid.les.van_driest,
+            van_driest_a_plus: s.fluid.les.van_driest_a_plus,
         });
     }
     if s.physics.oscillatory {

@@ -200,13 +200,13 @@ pub struct Les {
     pub smagorinsky_cs: f64,
     /// Van Driest damping D = 1 − exp(−y⁺/A⁺) near no-slip walls. Default: true.
     pub van_driest: bool,
-    /// Van Driest constant A⁺, dimensionless. Default: 25.
+    /// Van Driest constant A⁺, dimensionless. Default: 26 (van Driest 1956).
     pub van_driest_a_plus: f64,
 }
 
 impl Default for Les {
     fn default() -> Self {
-        Self { smagorinsky_cs: 0.1, van_driest: true, van_driest_a_plus: 25.0 }
+        Self { smagorinsky_cs: 0.1, van_driest: true, van_driest_a_plus: 26.0 }
     }
 }
 

@@ -146,7 +146,7 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
                 c.positive(
                     "fluid.les.van_driest_a_plus",
                     s.fluid.les.van_driest_a_plus,
-                    "A⁺ is the damping length in wall units (25 for a smooth wall)",
+                    "A⁺ is the damping length in wall units (26 for a smooth wall, van Driest 1956)",
                 );
             }
         }

@@ -102,22 +102,23 @@ fn van_driest() -> Result<Check, CouplerError> {
     }
     let utau = fluid::sgs::friction_velocities(&grid, &b, &vel, nu);
     let cs = 0.1;
+    // A⁺ = 25, not the default 26: the check also fails if the constant passed in is ignored.
+    let a_plus = 25.0;
     let mut nu_t = vec![0.0; grid.len()];
     let mut partials = vec![0.0; grid.n[2] + 2];
-    fluid::sgs::eddy_viscosity(
-        &grid,
-        &vel,
-        cs,
-        Some((utau, nu, fluid::sgs::no_slip_y(&b))),
-        &mut nu_t,
-        &mut partials,
-    );
+    let damping = fluid::sgs::VanDriest {
+        utau_m_s: utau,
+        nu_m2_s: nu,
+        walls: fluid::sgs::no_slip_y(&b),
+        a_plus,
+    };
+    fluid::sgs::eddy_viscosity(&grid, &vel, cs, Some(damping), &mut nu_t, &mut partials);
     // Hand computation at the first cell: |S| = γ (averaging S12² over the 4 edges: two at the
     // wall with ∂u/∂y = 2u0/Δ = γ, two above with γ), u_τ = √(ν γ).
     let gamma = u0 / (0.5 * grid.dx_m);
     let ut = (nu * gamma).sqrt();
     let yplus = 0.5 * grid.dx_m * ut / nu;
-    let damp = 1.0 - (-yplus / fluid::sgs::VAN_DRIEST_A_PLUS).exp();
+    let damp = 1.0 - (-yplus / a_plus).exp();
     let expected = (cs * grid.dx_m * damp).powi(2) * gamma;
     let got = nu_t[grid.index(1, 0, 1)];
     Ok(Check::within(
@@ -174,7 +175,7 @@ fn tgv_run(n: usize, model: Option<Smagorinsky>) -> Result<(usize, usize, f64, f
 fn tgv(n: usize) -> Result<Vec<Check>, CouplerError> {
     let t0 = Instant::now();
     let (increases, steps, ratio, max_nut) =
-        tgv_run(n, Some(Smagorinsky { cs: 0.17, van_driest: false }))?;
+        tgv_run(n, Some(Smagorinsky { cs: 0.17, ..Smagorinsky::default() }))?;
     let wall = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let (_, _, ratio_none, _) = tgv_run(n, None)?;
