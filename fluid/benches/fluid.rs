@@ -3,7 +3,8 @@
 //! plus a STREAM-like triad and the ratio of the measured cost to the bandwidth floor.
 //!
 //! Run: `cargo bench -p fluid` (64³, 128³, 256×128×256) or `FLUID_BENCH_QUICK=1 cargo bench -p
-//! fluid` (32³, 64³). Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and
+//! fluid` (32³, 64³). The wall time per cell is the median over the timed steps (the mean is
+//! printed beside it): one stalled step on a shared VM moves a mean of a few steps by 25 %. Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and
 //! H_prev and write u, v, w, H and p once: 17 doubles = 136 bytes per cell (the Poisson
 //! transposes and FFT passes come on top).
 //!
@@ -55,7 +56,11 @@ fn process_cpu_s() -> Option<f64> {
 }
 
 struct Result {
+    /// Median over the timed steps of the wall time per cell per projection, ns (robust to the
+    /// sporadic stalls of a shared VM; the verdicts use it).
     ns_per_cell_projection: f64,
+    /// Mean over the timed steps, ns.
+    mean_ns_per_cell_projection: f64,
     /// CPU time of all threads per cell per projection, ns (robust to other load).
     cpu_ns_per_cell_projection: f64,
     poisson_share: f64,
@@ -111,10 +116,12 @@ fn bench(
     solver.step(&mut state, &force, dt).expect("warm-up step");
     let (mut total, mut poisson) = (0.0, 0.0);
     let mut shares = [0.0; 3];
+    let mut per_step = Vec::with_capacity(steps);
     let cpu0 = process_cpu_s();
     for _ in 0..steps {
         let dt = 0.5 * solver.stable_dt(&state);
         let d = solver.step(&mut state, &force, dt).expect("step");
+        per_step.push(d.timings.total_s);
         total += d.timings.total_s;
         poisson += d.timings.poisson_s;
         shares[0] += d.timings.momentum_s + d.timings.sgs_s;
@@ -144,8 +151,16 @@ fn bench(
         }
         println!("hash {n:?} {bounds:?} variable {variable} threads {threads}: {h:016x}");
     }
+    per_step.sort_by(f64::total_cmp);
+    let median = if steps % 2 == 1 {
+        per_step[steps / 2]
+    } else {
+        0.5 * (per_step[steps / 2 - 1] + per_step[steps / 2])
+    };
+    let per_cell = |t: f64| t * 1e9 / (3.0 * grid.cells() as f64);
     Result {
-        ns_per_cell_projection: total * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
+        ns_per_cell_projection: per_cell(median),
+        mean_ns_per_cell_projection: per_cell(total / steps as f64),
         cpu_ns_per_cell_projection: cpu * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
         poisson_share: poisson / total,
         shares,
@@ -197,12 +212,13 @@ fn main() {
     );
     println!();
     println!(
-        "| boundaries | cells | density | threads | wall ns/cell/projection | CPU ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | wall/floor |"
+        "| boundaries | cells | density | threads | steps | wall ns/cell/projection, median | mean | CPU ns/cell/projection | Poisson share | momentum / projection / diagnostics | floor ns | wall/floor |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for n in &sizes {
         let cells = n[0] * n[1] * n[2];
-        let steps = (2.0e7 / cells as f64).clamp(2.0, 20.0) as usize;
+        // Enough steps for a median: 40 at 64³, 28 at 128³, 7 at 256×128×256.
+        let steps = (6.0e7 / cells as f64).clamp(5.0, 40.0) as usize;
         for (bname, b) in
             [("sheet flow", Boundaries::sheet_flow()), ("closed box", Boundaries::closed_box())]
         {
@@ -218,12 +234,13 @@ fn main() {
                     let r = bench(*n, b, variable, threads, steps);
                     let floor = FLOOR_BYTES_PER_CELL / bw[threads.clamp(1, 2) - 1];
                     println!(
-                        "| {bname} | {}x{}x{} | {} | {threads} | {:.1} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
+                        "| {bname} | {}x{}x{} | {} | {threads} | {steps} | {:.1} | {:.1} | {:.1} | {:.0} % | {:.0}/{:.0}/{:.0} % | {:.1} | {:.1} |",
                         n[0],
                         n[1],
                         n[2],
                         if variable { "variable (1.318)" } else { "constant" },
                         r.ns_per_cell_projection,
+                        r.mean_ns_per_cell_projection,
                         r.cpu_ns_per_cell_projection,
                         100.0 * r.poisson_share,
                         100.0 * r.shares[0],

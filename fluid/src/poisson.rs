@@ -70,6 +70,13 @@ enum LineKind {
     Dct2 {
         t: Arc<dyn TransformType2And3<f64>>,
     },
+    /// DCT-II / DCT-III of two real lines at once through one complex FFT of the same length
+    /// (Makhoul's even–odd reordering; even n). `tw[k]` = e^{−iπk/(2n)}.
+    Dct2Pairs {
+        fwd: Arc<dyn Fft<f64>>,
+        inv: Arc<dyn Fft<f64>>,
+        tw: Vec<Complex<f64>>,
+    },
     Dst2 {
         t: Arc<dyn TransformType2And3<f64>>,
     },
@@ -111,6 +118,17 @@ impl LineTransform {
                 (0..n).map(|m| sin2(PI * m.min(n - m) as f64 / nf)).collect(),
                 nf,
             ),
+            AxisKind::Neumann if n >= 4 && n % 2 == 0 => (
+                LineKind::Dct2Pairs {
+                    fwd: ffts.plan_fft_forward(n),
+                    inv: ffts.plan_fft_inverse(n),
+                    tw: (0..n)
+                        .map(|k| Complex::from_polar(1.0, -PI * k as f64 / (2.0 * nf)))
+                        .collect(),
+                },
+                (0..n).map(|m| sin2(PI * m as f64 / (2.0 * nf))).collect(),
+                nf / 2.0,
+            ),
             AxisKind::Neumann => (
                 LineKind::Dct2 { t: dcts.plan_dct2(n) },
                 (0..n).map(|m| sin2(PI * m as f64 / (2.0 * nf))).collect(),
@@ -145,7 +163,7 @@ impl LineTransform {
 
     fn scratch_len(&self) -> (usize, usize) {
         match &self.kind {
-            LineKind::Periodic { fwd, inv } => {
+            LineKind::Periodic { fwd, inv } | LineKind::Dct2Pairs { fwd, inv, .. } => {
                 (fwd.get_inplace_scratch_len().max(inv.get_inplace_scratch_len()), 0)
             }
             LineKind::Dct2 { t } | LineKind::Dst2 { t } => (0, t.get_scratch_len()),
@@ -192,6 +210,20 @@ impl LineTransform {
                     l += 2;
                 }
             }
+            LineKind::Dct2Pairs { fwd, inv, tw } => {
+                let z = &mut s.cplx[..n];
+                let mut l = 0;
+                while l < count {
+                    let oa = start(l);
+                    let ob = if l + 1 < count { Some(start(l + 1)) } else { None };
+                    if forward {
+                        dct2_pair(z, data, oa, ob, stride, tw, fwd.as_ref(), &mut s.fft_scratch);
+                    } else {
+                        dct3_pair(z, data, oa, ob, stride, tw, inv.as_ref(), &mut s.fft_scratch);
+                    }
+                    l += 2;
+                }
+            }
             real => {
                 let first = usize::from(matches!(real, LineKind::Dst1 { .. }));
                 let buf = &mut s.real[first..n];
@@ -214,13 +246,89 @@ impl LineTransform {
                             sc.fill(0.0);
                             t.process_dst1_with_scratch(buf, sc)
                         }
-                        (LineKind::Periodic { .. }, _) => {}
+                        (LineKind::Periodic { .. } | LineKind::Dct2Pairs { .. }, _) => {}
                     }
                     for m in first..n {
                         data[o + m * stride] = buf[m - first];
                     }
                 }
             }
+        }
+    }
+}
+
+/// Unnormalised DCT-II, X_k = Σ x_n cos(πk(2n+1)/(2N)) (rustdct's convention), of the line at
+/// `oa` and of the one at `ob` (if any), in place, through one complex FFT of length N (Makhoul
+/// 1980): v = (x₀, x₂, …, x₃, x₁) (even entries up, odd entries down), V = FFT(v),
+/// X_k = Re(e^{−iπk/(2N)} V_k); the two lines travel as the real and imaginary parts of z.
+#[allow(clippy::too_many_arguments)]
+fn dct2_pair(
+    z: &mut [Complex<f64>],
+    data: &mut [f64],
+    oa: usize,
+    ob: Option<usize>,
+    st: usize,
+    tw: &[Complex<f64>],
+    fft: &dyn Fft<f64>,
+    scratch: &mut [Complex<f64>],
+) {
+    let n = z.len();
+    let h = n / 2;
+    let at = |o: Option<usize>, m: usize| o.map_or(0.0, |o| data[o + m * st]);
+    for m in 0..h {
+        z[m] = Complex::new(data[oa + 2 * m * st], at(ob, 2 * m));
+        z[n - 1 - m] = Complex::new(data[oa + (2 * m + 1) * st], at(ob, 2 * m + 1));
+    }
+    fft.process_with_scratch(z, scratch);
+    for k in 0..n {
+        let zk = z[k];
+        let zc = z[(n - k) % n].conj();
+        // V_a = (Z_k + conj Z_{N−k})/2, V_b = (Z_k − conj Z_{N−k})/(2i).
+        let va = (zk + zc) * 0.5;
+        let d = (zk - zc) * 0.5;
+        let vb = Complex::new(d.im, -d.re);
+        data[oa + k * st] = tw[k].re * va.re - tw[k].im * va.im;
+        if let Some(ob) = ob {
+            data[ob + k * st] = tw[k].re * vb.re - tw[k].im * vb.im;
+        }
+    }
+}
+
+/// Unnormalised DCT-III, x_n = X₀/2 + Σ_{k≥1} X_k cos(πk(2n+1)/(2N)) (rustdct's convention, so
+/// DCT-III(DCT-II(x)) = N/2·x), of the lines at `oa` and `ob`, in place, through one inverse
+/// complex FFT: V_k = e^{iπk/(2N)}(X_k − i X_{N−k}) (X_N = 0), v = IFFT(V)/2, then the
+/// even–odd reordering of [`dct2_pair`] undone.
+#[allow(clippy::too_many_arguments)]
+fn dct3_pair(
+    z: &mut [Complex<f64>],
+    data: &mut [f64],
+    oa: usize,
+    ob: Option<usize>,
+    st: usize,
+    tw: &[Complex<f64>],
+    ifft: &dyn Fft<f64>,
+    scratch: &mut [Complex<f64>],
+) {
+    let n = z.len();
+    let h = n / 2;
+    let at = |o: Option<usize>, m: usize| o.map_or(0.0, |o| data[o + m * st]);
+    for k in 0..n {
+        let (xa, xb) = (data[oa + k * st], at(ob, k));
+        let (ya, yb) = if k == 0 { (0.0, 0.0) } else { (data[oa + (n - k) * st], at(ob, n - k)) };
+        let w = tw[k].conj();
+        // V_a = w (X_a,k − i X_a,N−k), V_b likewise; Z = V_a + i V_b.
+        let va = w * Complex::new(xa, -ya);
+        let vb = w * Complex::new(xb, -yb);
+        z[k] = Complex::new(va.re - vb.im, va.im + vb.re);
+    }
+    ifft.process_with_scratch(z, scratch);
+    for m in 0..h {
+        let (e, o) = (z[m] * 0.5, z[n - 1 - m] * 0.5);
+        data[oa + 2 * m * st] = e.re;
+        data[oa + (2 * m + 1) * st] = o.re;
+        if let Some(ob) = ob {
+            data[ob + 2 * m * st] = e.im;
+            data[ob + (2 * m + 1) * st] = o.im;
         }
     }
 }
@@ -530,6 +638,56 @@ mod tests {
     fn pseudo(i: usize) -> f64 {
         let x = (i as u64).wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    /// The paired FFT-based DCT-II / DCT-III equal rustdct's on every line, strided or not,
+    /// an even or odd number of lines, to 1e-13 of the line's largest value.
+    #[test]
+    fn paired_dct_matches_rustdct() {
+        let mut ffts = FftPlanner::new();
+        let mut dcts = DctPlanner::new();
+        for n in [4, 6, 8, 16, 24, 48, 80, 128] {
+            let t = LineTransform::new(n, AxisKind::Neumann, &mut ffts, &mut dcts);
+            assert!(matches!(t.kind, LineKind::Dct2Pairs { .. }), "n = {n}");
+            let plain = dcts.plan_dct2(n);
+            let (fs, ds) = t.scratch_len();
+            let mut s = LineScratch {
+                cplx: vec![Complex::new(0.0, 0.0); n],
+                fft_scratch: vec![Complex::new(0.0, 0.0); fs],
+                real: vec![0.0; n],
+                dct_scratch: vec![0.0; ds.max(plain.get_scratch_len())],
+                cprime: Vec::new(),
+            };
+            for (count, stride) in [(3, 4), (4, 4), (1, 1), (2, 5)] {
+                // `count` lines interleaved with stride `stride` (line l starts at l).
+                let len = n * stride;
+                let x: Vec<f64> = (0..len).map(|i| pseudo(i + 7 * n)).collect();
+                for forward in [true, false] {
+                    let mut got = x.clone();
+                    t.lines(&mut got, count, |l| l, stride, forward, &mut s);
+                    for l in 0..count {
+                        let mut line: Vec<f64> = (0..n).map(|m| x[l + m * stride]).collect();
+                        let mut sc = vec![0.0; plain.get_scratch_len()];
+                        if forward {
+                            plain.process_dct2_with_scratch(&mut line, &mut sc);
+                        } else {
+                            plain.process_dct3_with_scratch(&mut line, &mut sc);
+                        }
+                        let big = line.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+                        for m in 0..n {
+                            let d = (got[l + m * stride] - line[m]).abs();
+                            assert!(d <= 1e-13 * big, "n {n} line {l} m {m} fwd {forward}: {d:e}");
+                        }
+                    }
+                    // Entries between the lines are left alone.
+                    for (i, (g, x)) in got.iter().zip(&x).enumerate() {
+                        if i % stride >= count {
+                            assert_eq!(g, x);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     fn check(n: [usize; 3], b: Boundaries) {
