@@ -118,7 +118,7 @@ impl LineTransform {
                 (0..n).map(|m| sin2(PI * m.min(n - m) as f64 / nf)).collect(),
                 nf,
             ),
-            AxisKind::Neumann if n >= 4 && n % 2 == 0 => (
+            AxisKind::Neumann if n >= 4 && n.is_multiple_of(2) => (
                 LineKind::Dct2Pairs {
                     fwd: ffts.plan_fft_forward(n),
                     inv: ffts.plan_fft_inverse(n),
