@@ -214,12 +214,13 @@ impl LineTransform {
                 let z = &mut s.cplx[..n];
                 let mut l = 0;
                 while l < count {
-                    let oa = start(l);
-                    let ob = if l + 1 < count { Some(start(l + 1)) } else { None };
+                    let b = if l + 1 < count { Some(start(l + 1)) } else { None };
+                    let pair = LinePair { a: start(l), b, stride };
+                    let sc = &mut s.fft_scratch;
                     if forward {
-                        dct2_pair(z, data, oa, ob, stride, tw, fwd.as_ref(), &mut s.fft_scratch);
+                        dct2_pair(pair, data, z, (tw, fwd.as_ref()), sc);
                     } else {
-                        dct3_pair(z, data, oa, ob, stride, tw, inv.as_ref(), &mut s.fft_scratch);
+                        dct3_pair(pair, data, z, (tw, inv.as_ref()), sc);
                     }
                     l += 2;
                 }
@@ -257,21 +258,27 @@ impl LineTransform {
     }
 }
 
+/// Two lines of a work array transformed together: the one at `a` and, if any, the one at `b`,
+/// both with element stride `stride`.
+#[derive(Clone, Copy)]
+struct LinePair {
+    a: usize,
+    b: Option<usize>,
+    stride: usize,
+}
+
 /// Unnormalised DCT-II, X_k = Σ x_n cos(πk(2n+1)/(2N)) (rustdct's convention), of the line at
-/// `oa` and of the one at `ob` (if any), in place, through one complex FFT of length N (Makhoul
+/// `lines.a` and of the one at `lines.b`, in place, through one complex FFT of length N (Makhoul
 /// 1980): v = (x₀, x₂, …, x₃, x₁) (even entries up, odd entries down), V = FFT(v),
 /// X_k = Re(e^{−iπk/(2N)} V_k); the two lines travel as the real and imaginary parts of z.
-#[allow(clippy::too_many_arguments)]
 fn dct2_pair(
-    z: &mut [Complex<f64>],
+    lines: LinePair,
     data: &mut [f64],
-    oa: usize,
-    ob: Option<usize>,
-    st: usize,
-    tw: &[Complex<f64>],
-    fft: &dyn Fft<f64>,
+    z: &mut [Complex<f64>],
+    (tw, fft): (&[Complex<f64>], &dyn Fft<f64>),
     scratch: &mut [Complex<f64>],
 ) {
+    let LinePair { a: oa, b: ob, stride: st } = lines;
     let n = z.len();
     let h = n / 2;
     let at = |o: Option<usize>, m: usize| o.map_or(0.0, |o| data[o + m * st]);
@@ -295,20 +302,17 @@ fn dct2_pair(
 }
 
 /// Unnormalised DCT-III, x_n = X₀/2 + Σ_{k≥1} X_k cos(πk(2n+1)/(2N)) (rustdct's convention, so
-/// DCT-III(DCT-II(x)) = N/2·x), of the lines at `oa` and `ob`, in place, through one inverse
+/// DCT-III(DCT-II(x)) = N/2·x), of the two `lines`, in place, through one inverse
 /// complex FFT: V_k = e^{iπk/(2N)}(X_k − i X_{N−k}) (X_N = 0), v = IFFT(V)/2, then the
 /// even–odd reordering of [`dct2_pair`] undone.
-#[allow(clippy::too_many_arguments)]
 fn dct3_pair(
-    z: &mut [Complex<f64>],
+    lines: LinePair,
     data: &mut [f64],
-    oa: usize,
-    ob: Option<usize>,
-    st: usize,
-    tw: &[Complex<f64>],
-    ifft: &dyn Fft<f64>,
+    z: &mut [Complex<f64>],
+    (tw, ifft): (&[Complex<f64>], &dyn Fft<f64>),
     scratch: &mut [Complex<f64>],
 ) {
+    let LinePair { a: oa, b: ob, stride: st } = lines;
     let n = z.len();
     let h = n / 2;
     let at = |o: Option<usize>, m: usize| o.map_or(0.0, |o| data[o + m * st]);
