@@ -4,9 +4,10 @@
 //!
 //! Run: `cargo bench -p fluid` (64³, 128³, 256×128×256) or `FLUID_BENCH_QUICK=1 cargo bench -p
 //! fluid` (32³, 64³). The wall time per cell is the median over the timed steps (the mean is
-//! printed beside it): one stalled step on a shared VM moves a mean of a few steps by 25 %. Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and
-//! H_prev and write u, v, w, H and p once: 17 doubles = 136 bytes per cell (the Poisson
-//! transposes and FFT passes come on top).
+//! printed beside it): one stalled step on a shared VM moves a mean of a few steps by 25 %.
+//! Bandwidth floor: each RK3 stage must at least read u, v, w, ρ̄, F and H_prev and write u, v,
+//! w, H and p once: 17 doubles = 136 bytes per cell (the Poisson transposes and FFT passes come
+//! on top).
 //!
 //! Filters for quick comparisons: `FLUID_BENCH_SIZES=128x128x128,64x64x64`,
 //! `FLUID_BENCH_THREADS=2`, `FLUID_BENCH_CASES="sheet flow constant,closed box variable"`;

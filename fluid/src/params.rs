@@ -179,7 +179,7 @@ impl FluidParams {
                 "smagorinsky.van_driest_a_plus",
                 s.van_driest_a_plus,
                 "finite and > 0",
-                "damping length in wall units, 25–26 for a smooth wall",
+                "damping length in wall units, 26 for a smooth wall (van Driest 1956)",
             ));
         }
         if let Some(o) = self.oscillatory {

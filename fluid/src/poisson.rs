@@ -662,15 +662,21 @@ mod tests {
                 dct_scratch: vec![0.0; ds.max(plain.get_scratch_len())],
                 cprime: Vec::new(),
             };
-            for (count, stride) in [(3, 4), (4, 4), (1, 1), (2, 5)] {
-                // `count` lines interleaved with stride `stride` (line l starts at l).
-                let len = n * stride;
+            // (count, stride, first): `count` lines, line l at l·first + m·stride. Interleaved
+            // columns (first 1, as the z transforms) and consecutive rows (first n + 2, stride
+            // 1, as the x transforms, with a gap of two entries between rows).
+            for (count, stride, first) in
+                [(3, 4, 1), (4, 4, 1), (1, 1, 1), (2, 5, 1), (3, 1, n + 2)]
+            {
+                let at = |l: usize, m: usize| l * first + m * stride;
+                let len = at(count - 1, n - 1) + 3;
                 let x: Vec<f64> = (0..len).map(|i| pseudo(i + 7 * n)).collect();
                 for forward in [true, false] {
                     let mut got = x.clone();
-                    t.lines(&mut got, count, |l| l, stride, forward, &mut s);
+                    t.lines(&mut got, count, |l| l * first, stride, forward, &mut s);
+                    let mut touched = vec![false; len];
                     for l in 0..count {
-                        let mut line: Vec<f64> = (0..n).map(|m| x[l + m * stride]).collect();
+                        let mut line: Vec<f64> = (0..n).map(|m| x[at(l, m)]).collect();
                         let mut sc = vec![0.0; plain.get_scratch_len()];
                         if forward {
                             plain.process_dct2_with_scratch(&mut line, &mut sc);
@@ -679,15 +685,14 @@ mod tests {
                         }
                         let big = line.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
                         for m in 0..n {
-                            let d = (got[l + m * stride] - line[m]).abs();
+                            let d = (got[at(l, m)] - line[m]).abs();
                             assert!(d <= 1e-13 * big, "n {n} line {l} m {m} fwd {forward}: {d:e}");
+                            touched[at(l, m)] = true;
                         }
                     }
                     // Entries between the lines are left alone.
-                    for (i, (g, x)) in got.iter().zip(&x).enumerate() {
-                        if i % stride >= count {
-                            assert_eq!(g, x);
-                        }
+                    for i in (0..len).filter(|&i| !touched[i]) {
+                        assert_eq!(got[i], x[i], "entry {i} outside the lines changed");
                     }
                 }
             }

@@ -251,3 +251,27 @@ pub fn record_policy(r: &crate::scene::types::Recording) -> RecordPolicy {
         P::Flight => RecordPolicy::Flight(r.flight_steps.max(1) as usize),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scene's `fluid.les.van_driest_a_plus` reaches the fluid solver's parameters (it was
+    /// once ignored for a hard-coded 26).
+    #[test]
+    fn scene_van_driest_constant_reaches_the_fluid() {
+        let text = crate::scene::embedded::get("sheet-flow-quick").expect("embedded").text;
+        let text = text.replace("van_driest_a_plus = 26.0", "van_driest_a_plus = 30.0");
+        assert!(text.contains("van_driest_a_plus = 30.0"));
+        let scene = crate::scene::from_text(
+            &text,
+            crate::scene::SceneOrigin::Text,
+            std::path::Path::new("."),
+        )
+        .expect("valid scene");
+        let (setup, _) = setup_from_scene(&scene, &[], Handover::Overwrite).expect("setup");
+        let sm = setup.fluid.smagorinsky.expect("LES on");
+        assert!(sm.van_driest);
+        assert_eq!(sm.van_driest_a_plus, 30.0);
+    }
+}
