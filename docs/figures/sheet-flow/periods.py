@@ -8,7 +8,8 @@ t = [r[0] for r in rows]
 def near(tt): return min(range(len(t)), key=lambda i: abs(t[i] - tt))
 print("| t (s) | 0.5 cm (mm) | 1.0 cm (mm) | 1.5 cm (mm) | separation d15 − d5 (mm) | mean separation over the period ending here (mm) |")
 print("|---|---|---|---|---|---|")
-n = int(t[-1] / T + 1e-9)
+# the series is sampled every 0.02 s, so a period end within 0.05 s of the last row counts
+n = int((t[-1] + 0.05) / T)
 for p in range(0, n + 1):
     i = near(p * T)
     r = rows[i]
