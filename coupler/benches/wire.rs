@@ -6,9 +6,9 @@
 //! floor of process mode's overhead against thread mode.
 //!
 //! It also reports what the recorder pays per step for the same occupancy in the log (JSON, then
-//! a zstd level-1 chunk, as `record::LogWriter` writes it), in the run-length form the schema
-//! uses and, for comparison in the same run, in the explicit form of one particle and one cell
-//! index per entry that schema 0.1 used.
+//! an MCAP chunk with each compression `record::LogWriter` offers), in the run-length form the
+//! schema uses and, for comparison in the same run, in the explicit form of one particle and one
+//! cell index per entry that schema 0.1 used.
 //!
 //! Run: `cargo bench -p coupler --bench wire` (timings are for this machine only).
 
@@ -18,6 +18,7 @@ use std::io::Cursor;
 use std::time::Instant;
 
 use coupler::occupancy::{self, Body, Occupancy, OccupancyParams, OccupancyScratch};
+use coupler::record::LogCompression;
 use coupler::transport::wire::{self, Frame};
 
 fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
@@ -118,8 +119,9 @@ struct ExplicitOccupancy<'a> {
     face_z: Explicit<'a>,
 }
 
-/// Prints bytes and ms per step of the occupancy message in the log: JSON encoding, then the
-/// message written into a zstd level-1 MCAP chunk in memory, for both forms.
+/// Prints bytes and ms per step of the occupancy message in the log: JSON encoding (the log's
+/// spliced encoder, plain serde_json, and schema 0.1's explicit form), then the message written
+/// into an MCAP chunk in memory with each chunk compression the log offers.
 fn log_cost(msg: &coupler::schema::Occupancy) -> anyhow::Result<()> {
     fn explicit(s: &coupler::schema::SparseFractions) -> Explicit<'_> {
         Explicit { dims: s.dims, particle: &s.particle, cell: &s.cell, fraction: &s.fraction }
@@ -131,33 +133,54 @@ fn log_cost(msg: &coupler::schema::Occupancy) -> anyhow::Result<()> {
         face_y: explicit(&msg.face_y),
         face_z: explicit(&msg.face_z),
     };
-    let forms: [(&str, &dyn erased::Encode); 3] =
-        [("runs", msg), ("explicit (0.1)", &old), ("runs (again)", msg)];
-    for (name, form) in forms {
+    let message = coupler::schema::Message::Occupancy(msg.clone());
+    let spliced = |out: &mut Vec<u8>| message.encode_json(out).expect("JSON to memory");
+    let plain = |out: &mut Vec<u8>| serde_json::to_writer(out, msg).expect("JSON to memory");
+    let explicit_form = |out: &mut Vec<u8>| serde_json::to_writer(out, &old).expect("JSON");
+    type Encoder<'a> = &'a dyn Fn(&mut Vec<u8>);
+    let forms: [(&str, Encoder); 3] = [
+        ("runs, spliced (the log's encoder)", &spliced),
+        ("runs, plain serde_json", &plain),
+        ("explicit (0.1), plain serde_json", &explicit_form),
+    ];
+    let mut reference = Vec::new();
+    spliced(&mut reference);
+    for (name, encode) in forms {
         let mut json = Vec::with_capacity(4 << 20);
         let enc = time_ms(20, || {
             json.clear();
-            form.encode(&mut json);
+            encode(&mut json);
         });
-        for level in [1, -1, -3, -5] {
-            let mut compressed = 0usize;
-            let zstd = time_ms(10, || compressed = zstd_chunk(&json, level));
+        println!("log:  {name:<34} JSON {:.2} MB, encode {enc:.2} ms", json.len() as f64 / 1e6);
+        if name.starts_with("runs, plain") {
+            assert!(json == reference, "the spliced encoding is serde_json's, byte for byte");
+            continue;
+        }
+        for compression in [
+            LogCompression::Zstd { level: 1 },
+            LogCompression::Zstd { level: -1 },
+            LogCompression::Zstd { level: -3 },
+            LogCompression::Lz4,
+            LogCompression::None,
+        ] {
+            let mut bytes = 0usize;
+            let t = time_ms(10, || bytes = chunk_bytes(&json, compression));
             println!(
-                "log:  {name:<14} JSON {:.2} MB (encode {enc:.2} ms), zstd level {level} chunk {:.2} MB ({zstd:.2} ms); recorder ≈ {:.1} ms per step",
-                json.len() as f64 / 1e6,
-                compressed as f64 / 1e6,
-                enc + zstd
+                "log:    {:<10} chunk {:.2} MB ({:.0} % of the JSON) in {t:.2} ms; recorder ≈ {:.1} ms per step",
+                compression.to_string(),
+                bytes as f64 / 1e6,
+                100.0 * bytes as f64 / json.len() as f64,
+                enc + t
             );
         }
     }
     Ok(())
 }
 
-/// Size of an in-memory MCAP file holding `json` as one message in a zstd level-1 chunk.
-fn zstd_chunk(json: &[u8], level: i32) -> usize {
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(level as u32)
+/// Size of an in-memory MCAP file holding `json` as one message in one chunk.
+fn chunk_bytes(json: &[u8], compression: LogCompression) -> usize {
+    let mut w = compression
+        .apply(mcap::WriteOptions::new())
         .compression_threads(0)
         .chunk_size(Some(4 << 20))
         .disable_seeking(true)
@@ -175,16 +198,4 @@ fn zstd_chunk(json: &[u8], level: i32) -> usize {
     w.write_to_known_channel(&header, json).expect("message");
     w.finish().expect("finish");
     w.into_inner().into_inner().len()
-}
-
-mod erased {
-    /// JSON encoding behind a trait object, so both forms run through one timing loop.
-    pub trait Encode {
-        fn encode(&self, out: &mut Vec<u8>);
-    }
-    impl<T: serde::Serialize> Encode for T {
-        fn encode(&self, out: &mut Vec<u8>) {
-            serde_json::to_writer(out, self).expect("JSON to memory");
-        }
-    }
 }

@@ -458,7 +458,11 @@ pub fn run(
     let log_path = opts.out_dir.join(&log_name);
     let recorder = if s.physics.recording {
         let policy = crate::backend::build::record_policy(&s.recording);
-        let options = RecorderOptions { policy, ..Default::default() };
+        let log = crate::record::LogOptions {
+            compression: s.recording.compression,
+            ..Default::default()
+        };
+        let options = RecorderOptions { policy, log, ..Default::default() };
         let threads = rayon::current_num_threads();
         let mut header = crate::record::LogHeader::standard(
             mode.name(),

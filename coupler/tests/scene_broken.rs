@@ -118,6 +118,20 @@ fn wrong_type() {
 }
 
 #[test]
+fn unknown_log_compression_names_the_key_and_the_choices() {
+    let text = format!("{BASE}\n[recording]\ncompression = \"zstd:40\"\n");
+    expect_invalid(
+        "bad-compression",
+        &text,
+        &["recording.compression", "'zstd:40' is not a log compression", "\"lz4\""],
+    );
+    // A valid choice passes.
+    let ok = format!("{BASE}\n[recording]\ncompression = \"lz4\"\n");
+    let (code, _, stderr) = check(&scratch("ok-compression.toml", &ok));
+    assert_eq!(code, 0, "lz4 is a valid compression: {stderr}");
+}
+
+#[test]
 fn negative_viscosity() {
     let text = BASE.replace("viscosity_pa_s = 1.0e-3", "viscosity_pa_s = -1.0e-3");
     expect_invalid("negative-viscosity", &text, &["fluid.viscosity_pa_s", "-0.001", "> 0"]);

@@ -154,6 +154,10 @@ def main():
                 check(name == want["schema"], f"{topic}: schema name {name!r}")
                 check(enc == "jsonschema", f"{topic}: schema encoding {enc!r} is jsonschema")
                 check(menc == "json", f"{topic}: message encoding {menc!r} is json")
+        if summary is not None and "chunk_compression" in expect:
+            kinds = sorted({c.compression for c in summary.chunk_indexes})
+            check(kinds == [expect["chunk_compression"]],
+                  f"chunks compressed with {kinds} (expected [{expect['chunk_compression']!r}])")
         if summary is not None and summary.statistics is not None:
             by_id = {c.id: c.topic for c in summary.channels.values()}
             stat_counts = {by_id[k]: v for k, v in summary.statistics.channel_message_counts.items()}

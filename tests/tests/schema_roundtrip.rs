@@ -39,6 +39,60 @@ fn every_message_round_trips() {
     assert_eq!(seen.len(), Channel::ALL.len(), "the test covers every channel");
 }
 
+/// The plain serde_json bytes of a message, to hold the spliced encoding against.
+fn serde_json_bytes(m: &Message) -> Vec<u8> {
+    let r = match m {
+        Message::Hello(x) => serde_json::to_vec(x),
+        Message::Step(x) => serde_json::to_vec(x),
+        Message::Kinematics(x) => serde_json::to_vec(x),
+        Message::Occupancy(x) => serde_json::to_vec(x),
+        Message::DemDiagnostics(x) => serde_json::to_vec(x),
+        Message::Loads(x) => serde_json::to_vec(x),
+        Message::FluidDiagnostics(x) => serde_json::to_vec(x),
+        Message::Fault(x) => serde_json::to_vec(x),
+        Message::VizParticles(x) => serde_json::to_vec(x),
+        Message::VizGrid(x) => serde_json::to_vec(x),
+    };
+    r.expect("serde_json encodes")
+}
+
+/// `Message::encode_json` splices the base64 of the bulk arrays into the JSON instead of
+/// letting serde_json copy and escape-scan it; its bytes must be exactly serde_json's, for every
+/// channel, for arrays of every length modulo 3 (base64 padding), empty arrays, and text that
+/// holds quotes, `""` and escapes next to the placeholders.
+#[test]
+fn spliced_encoding_is_serde_json_byte_for_byte() {
+    let mut all = vec![Message::Fault(common::fault(3))];
+    all.extend(common::step_messages(3, 50, 7, true));
+    for n in 0..4 {
+        let mut k = common::kinematics(9, n);
+        // 8·len bytes of f64: lengths 0, 1, 2 give 0, 2 and 1 modulo 3.
+        k.positions_m = F64Array((0..n).map(|i| i as f64 * 0.25).collect());
+        k.ids = U32Array((0..n as u32).collect());
+        all.push(Message::Kinematics(k));
+    }
+    let mut f = common::fault(4);
+    f.detail = "a \"quoted\" cause, an empty \"\" string, a \\ and a\nnewline, bin:0:8".into();
+    f.field = Some(String::new());
+    all.push(Message::Fault(f));
+    let mut out = Vec::new();
+    for m in &all {
+        let expected = serde_json_bytes(m);
+        assert_eq!(
+            String::from_utf8_lossy(&m.to_json().expect("encodes")),
+            String::from_utf8_lossy(&expected),
+            "{}",
+            m.channel()
+        );
+        // Appending to a non-empty buffer keeps what was there (the flight recorder's use).
+        out.clear();
+        out.extend_from_slice(b"prefix");
+        m.encode_json(&mut out).expect("encodes");
+        assert_eq!(&out[..6], b"prefix");
+        assert_eq!(&out[6..], &expected[..], "{} appended", m.channel());
+    }
+}
+
 #[test]
 fn arrays_are_bit_exact() {
     let specials = vec![

@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::Outcome;
 use crate::CouplerError;
 use crate::progress::{Progress, ProgressMode};
+use crate::record::LogCompression;
 use crate::scene::types::RecordingPolicy;
 use crate::scene::{self, LoadedScene, SceneOrigin};
 use crate::transport::Mode;
@@ -27,8 +28,14 @@ pub struct TransportCase {
     pub wall_s: Vec<f64>,
     /// Median wall time, s.
     pub median_s: f64,
-    /// Median over the baseline's median.
+    /// Median over the repeats of this case's wall time over the baseline's in the same
+    /// repeat (the repeats are interleaved, so a drift of the machine's speed cancels).
     pub ratio: f64,
+    /// This case's wall time over the baseline's, repeat by repeat.
+    pub ratio_per_repeat: Vec<f64>,
+    /// Chunk compression of the log (recording cases).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compression: Option<String>,
     /// CPU time (user + system) of each repeat, s: this process and its reaped children (the
     /// `cosim worker` processes). Unlike the wall time it hardly depends on other jobs.
     pub cpu_s: Vec<f64>,
@@ -56,20 +63,44 @@ fn median(v: &[f64]) -> f64 {
     if s.is_empty() { f64::NAN } else { s[s.len() / 2] }
 }
 
+/// What `cosim bench transport` runs.
+#[derive(Debug, Clone)]
+pub struct TransportOptions {
+    /// Coupling steps per run.
+    pub steps: u64,
+    /// Runs of each case.
+    pub repeats: usize,
+    /// Chunk compression of the recording case (default: the scene's).
+    pub compression: Option<LogCompression>,
+    /// Whether to run the recording case.
+    pub record: bool,
+    /// Whether to run the process-mode case.
+    pub process: bool,
+}
+
 /// The quick scene with `steps` steps of 1 ms and the given recording.
-fn variant(base: &LoadedScene, steps: u64, record: bool) -> Result<LoadedScene, CouplerError> {
+fn variant(
+    base: &LoadedScene,
+    steps: u64,
+    record: bool,
+    compression: Option<LogCompression>,
+) -> Result<LoadedScene, CouplerError> {
     let mut s = base.scene.clone();
     s.coupling.duration_s = steps as f64 * s.coupling.dt_max_s;
     s.physics.recording = record;
     s.recording.policy = RecordingPolicy::Exchange;
     s.recording.foxglove_every = 0;
+    if let Some(c) = compression {
+        s.recording.compression = c;
+    }
     let text = toml::to_string(&s)
         .map_err(|e| CouplerError::Encode { message: "scene".into(), detail: e.to_string() })?;
     scene::from_text(&text, SceneOrigin::Text, &base.base_dir)
 }
 
 /// `cosim bench transport [--steps N] [--repeats R] [--json]`.
-pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcome, CouplerError> {
+pub(super) fn transport(o: &TransportOptions, json: bool) -> Result<Outcome, CouplerError> {
+    let (steps, repeats) = (o.steps, o.repeats);
     let base = scene::load(crate::scene::embedded::DEFAULT)?;
     let dir = std::env::temp_dir().join(format!("cosim-bench-transport-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|source| CouplerError::Io {
@@ -80,11 +111,13 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
     let mut silent = Progress::new(ProgressMode::Silent);
     eprintln!("bench transport: generating the {} bed once", base.scene.name);
     super::run::bed_stage(&base, &dir, &mut silent)?;
-    let cases: [(&str, Mode, bool, f64); 3] = [
-        ("thread", Mode::Thread, false, 1.0),
-        ("thread+record", Mode::Thread, true, 1.05),
-        ("process", Mode::Process, false, 1.10),
-    ];
+    let mut cases: Vec<(&str, Mode, bool, f64)> = vec![("thread", Mode::Thread, false, 1.0)];
+    if o.record {
+        cases.push(("thread+record", Mode::Thread, true, 1.05));
+    }
+    if o.process {
+        cases.push(("process", Mode::Process, false, 1.10));
+    }
     let mut walls = vec![Vec::new(); cases.len()];
     let mut step_counts = vec![0; cases.len()];
     let mut recorders = vec![None; cases.len()];
@@ -92,7 +125,7 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
     // Interleave the repeats so a drift in the machine's load hits every case alike.
     for r in 0..repeats.max(1) {
         for (c, (name, mode, record, _)) in cases.iter().enumerate() {
-            let scene = variant(&base, steps, *record)?;
+            let scene = variant(&base, steps, *record, o.compression)?;
             let out = dir.join(format!("{name}-{r}"));
             std::fs::create_dir_all(&out).map_err(|source| CouplerError::Io {
                 action: "creating".into(),
@@ -123,26 +156,33 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             let _ = std::fs::remove_dir_all(&out);
         }
     }
-    let base_median = median(&walls[0]);
     let base_cpu = median(&cpus[0]);
+    let compression = o.compression.unwrap_or(base.scene.recording.compression).to_string();
     let report: Vec<TransportCase> = cases
         .iter()
         .enumerate()
-        .map(|(c, (name, mode, record, target))| TransportCase {
-            name: name.to_string(),
-            mode: mode.name().into(),
-            recording: if *record { "exchange".into() } else { "off".into() },
-            median_s: median(&walls[c]),
-            ratio: median(&walls[c]) / base_median,
-            cpu_s: cpus[c].clone(),
-            cpu_ratio: median(&cpus[c]) / base_cpu,
-            wall_s: walls[c].clone(),
-            target_ratio: *target,
-            steps: step_counts[c],
-            log_mb: recorders[c].as_ref().map(|r| r.writer.file_bytes as f64 / 1e6),
-            recorder_busy_s: recorders[c].as_ref().map(|r| r.writer.encode_s + r.writer.write_s),
-            recorder_blocked_s: recorders[c].as_ref().map(|r| r.send_blocked_s),
-            recorder_deferred_s: recorders[c].as_ref().map(|r| r.deferred_s),
+        .map(|(c, (name, mode, record, target))| {
+            let paired: Vec<f64> = walls[c].iter().zip(&walls[0]).map(|(w, b)| w / b).collect();
+            TransportCase {
+                name: name.to_string(),
+                mode: mode.name().into(),
+                recording: if *record { "exchange".into() } else { "off".into() },
+                compression: record.then(|| compression.clone()),
+                median_s: median(&walls[c]),
+                ratio: median(&paired),
+                ratio_per_repeat: paired,
+                cpu_s: cpus[c].clone(),
+                cpu_ratio: median(&cpus[c]) / base_cpu,
+                wall_s: walls[c].clone(),
+                target_ratio: *target,
+                steps: step_counts[c],
+                log_mb: recorders[c].as_ref().map(|r| r.writer.file_bytes as f64 / 1e6),
+                recorder_busy_s: recorders[c]
+                    .as_ref()
+                    .map(|r| r.writer.encode_s + r.writer.write_s),
+                recorder_blocked_s: recorders[c].as_ref().map(|r| r.send_blocked_s),
+                recorder_deferred_s: recorders[c].as_ref().map(|r| r.deferred_s),
+            }
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
@@ -157,13 +197,15 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
             rayon::current_num_threads()
         );
         println!(
-            "{:<14} {:>10} {:>8} {:>8} {:>10}  repeats (s)",
+            "{:<14} {:>10} {:>8} {:>8} {:>10}  repeats (s), ratio per repeat",
             "case", "median s", "ratio", "target", "CPU ratio"
         );
         for c in &report {
             let reps: Vec<String> = c.wall_s.iter().map(|w| format!("{w:.2}")).collect();
+            let ratios: Vec<String> =
+                c.ratio_per_repeat.iter().map(|r| format!("{r:.3}")).collect();
             println!(
-                "{:<14} {:>10.3} {:>8.3} {:>8} {:>10.3}  {}",
+                "{:<14} {:>10.3} {:>8.3} {:>8} {:>10.3}  {}; {}",
                 c.name,
                 c.median_s,
                 c.ratio,
@@ -173,15 +215,17 @@ pub(super) fn transport(steps: u64, repeats: usize, json: bool) -> Result<Outcom
                     "-".into()
                 },
                 c.cpu_ratio,
-                reps.join(" ")
+                reps.join(" "),
+                ratios.join(" ")
             );
             if let (Some(mb), Some(busy), Some(blocked), Some(deferred)) =
                 (c.log_mb, c.recorder_busy_s, c.recorder_blocked_s, c.recorder_deferred_s)
             {
                 println!(
-                    "{:<14} log {mb:.0} MB; recorder thread busy {busy:.2} s, deferred to the \
+                    "{:<14} log {mb:.0} MB ({}); recorder thread busy {busy:.2} s, deferred to the \
                      serial stages {deferred:.2} s, run blocked on it {blocked:.2} s (last repeat)",
-                    ""
+                    "",
+                    c.compression.as_deref().unwrap_or("-")
                 );
             }
         }

@@ -237,6 +237,14 @@ pub enum BenchCommand {
         /// Print the results as JSON.
         #[arg(long)]
         json: bool,
+        /// Chunk compression of the recording case: "zstd", "zstd:LEVEL", "lz4" or "none"
+        /// (default: the scene's `recording.compression`).
+        #[arg(long, value_name = "C", value_parser = parse_compression)]
+        compression: Option<crate::record::LogCompression>,
+        /// Run only these cases beside the baseline `thread`: comma-separated among
+        /// `record`, `process` (default: both).
+        #[arg(long, value_name = "LIST", value_delimiter = ',')]
+        cases: Vec<TransportCaseArg>,
     },
     /// Speed against error: run each case over a ladder of settings and record, per run, the
     /// settings, the error against the case's reference, the wall time and the threads.
@@ -260,6 +268,19 @@ pub enum BenchCommand {
         #[arg(long, value_name = "DIR", default_value = "runs/sweep")]
         out: PathBuf,
     },
+}
+
+/// A case of `cosim bench transport` besides the baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TransportCaseArg {
+    /// Thread mode recording every exchange.
+    Record,
+    /// Process mode (`cosim worker` children).
+    Process,
+}
+
+fn parse_compression(text: &str) -> Result<crate::record::LogCompression, String> {
+    text.parse()
 }
 
 /// `cosim run --mode`.
@@ -337,8 +358,11 @@ pub fn dispatch(cli: Cli) -> Result<Outcome, crate::CouplerError> {
                 None => run::run(&scene, out.as_deref(), quiet, mode),
             }
         }
-        Command::Bench(BenchCommand::Transport { steps, repeats, json }) => {
-            bench::transport(steps, repeats, json)
+        Command::Bench(BenchCommand::Transport { steps, repeats, json, compression, cases }) => {
+            let record = cases.is_empty() || cases.contains(&TransportCaseArg::Record);
+            let process = cases.is_empty() || cases.contains(&TransportCaseArg::Process);
+            let options = bench::TransportOptions { steps, repeats, compression, record, process };
+            bench::transport(&options, json)
         }
         Command::Bench(BenchCommand::Sweep { cases, size, json, out }) => {
             sweep::sweep(&cases, size, json, &out)

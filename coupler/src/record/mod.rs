@@ -24,4 +24,4 @@ pub use recorder::{
     BusyGuard, Record, Recorder, RecorderOptions, RecorderReport, RecorderSender, busy_stage,
 };
 pub use stream::{StreamMessage, StreamReader, StreamWriter};
-pub use writer::{LogHeader, LogOptions, LogWriter, WriterStats};
+pub use writer::{LogCompression, LogHeader, LogOptions, LogWriter, WriterStats};

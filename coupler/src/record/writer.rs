@@ -1,4 +1,4 @@
-//! The MCAP log writer: jsonschema/json channels, zstd chunks, scene attachment, run metadata.
+//! The MCAP log writer: jsonschema/json channels, compressed chunks, scene attachment, run metadata.
 //!
 //! Chunks are closed and flushed to the operating system every `flush_every_steps` coupling
 //! steps, every `flush_interval_s` of wall time, and whenever a chunk reaches `chunk_size_bytes`
@@ -42,11 +42,115 @@ pub struct LogOptions {
     /// Close and flush the current chunk when this much wall time has passed since the last
     /// flush, s (0: never by time). Default 1.0 s.
     pub flush_interval_s: f64,
-    /// zstd level (0 = zstd's default, 3). Default 1: on one occupancy message of the quick
-    /// scene (2.9 MB of JSON), `zstd -b1 -e3` measured 454 MB/s for 2.36× at level 1 against
-    /// 227 MB/s for 2.61× at level 3, so level 1 halves the recorder's dominant cost for 10 %
-    /// more bytes.
-    pub zstd_level: u32,
+    /// How chunks are compressed. Default `zstd:-3` (see [`LogCompression`]).
+    pub compression: LogCompression,
+}
+
+/// How the log's chunks are compressed: `"zstd:LEVEL"` (`"zstd"` is level 1), `"lz4"` or
+/// `"none"`. Every MCAP reader (Foxglove, the `mcap` CLI, the Python `mcap` package) reads all
+/// three.
+///
+/// Compression is most of the recorder's work: `cargo bench -p coupler --bench wire` prints the
+/// size and time of each choice on one occupancy message of the quick scene. The default is
+/// zstd's fast level −3: on that message (1.88 MB of JSON, mostly base64) its chunk is 70 % of
+/// the JSON, written in 5.8 ms, against level 1's 50 % in 11.7 ms (3.1 ms of either is the
+/// chunk's writing without compression), and recording every exchange of the quick scene then
+/// costs about 2 % of wall time instead of about 11 % (README, "Process mode").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogCompression {
+    /// zstd at `level`: 1 to 22 (higher: smaller and slower; 0 is zstd's default, 3), or
+    /// negative for zstd's fast levels (−1 to −7: faster, larger).
+    Zstd {
+        /// The zstd compression level.
+        level: i32,
+    },
+    /// LZ4 frames (fast, larger).
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl Default for LogCompression {
+    fn default() -> Self {
+        LogCompression::Zstd { level: -3 }
+    }
+}
+
+impl LogCompression {
+    /// `options` with this compression.
+    pub fn apply(self, options: mcap::WriteOptions) -> mcap::WriteOptions {
+        match self {
+            LogCompression::Zstd { level } => options
+                .compression(Some(mcap::Compression::Zstd))
+                // mcap takes the level as u32 and hands zstd `level as i32`: the cast round
+                // trips negative levels.
+                .compression_level(level as u32),
+            LogCompression::Lz4 => options.compression(Some(mcap::Compression::Lz4)),
+            LogCompression::None => options.compression(None),
+        }
+    }
+}
+
+impl std::fmt::Display for LogCompression {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LogCompression::Zstd { level } => write!(f, "zstd:{level}"),
+            LogCompression::Lz4 => f.write_str("lz4"),
+            LogCompression::None => f.write_str("none"),
+        }
+    }
+}
+
+impl std::str::FromStr for LogCompression {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "'{text}' is not a log compression: write \"zstd\", \"zstd:LEVEL\" (LEVEL \
+                 from -7 to 22), \"lz4\" or \"none\""
+            )
+        };
+        match text {
+            "zstd" => Ok(LogCompression::Zstd { level: 1 }),
+            "lz4" => Ok(LogCompression::Lz4),
+            "none" => Ok(LogCompression::None),
+            _ => {
+                let level = text.strip_prefix("zstd:").ok_or_else(bad)?;
+                let level: i32 = level.trim().parse().map_err(|_| bad())?;
+                if (-7..=22).contains(&level) {
+                    Ok(LogCompression::Zstd { level })
+                } else {
+                    Err(bad())
+                }
+            }
+        }
+    }
+}
+
+impl Serialize for LogCompression {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for LogCompression {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(deserializer)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+impl schemars::JsonSchema for LogCompression {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        std::borrow::Cow::Borrowed("LogCompression")
+    }
+    fn json_schema(_generator: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "string",
+            "pattern": "^(zstd(:-?[0-9]+)?|lz4|none)$",
+            "description": "Chunk compression of the log: \"zstd\", \"zstd:LEVEL\" (-7 to 22), \"lz4\" or \"none\".",
+        })
+    }
 }
 
 impl Default for LogOptions {
@@ -55,7 +159,7 @@ impl Default for LogOptions {
             chunk_size_bytes: 4 << 20,
             flush_every_steps: 10,
             flush_interval_s: 1.0,
-            zstd_level: 1,
+            compression: LogCompression::default(),
         }
     }
 }
@@ -192,9 +296,9 @@ impl LogWriter {
             inner: BufWriter::with_capacity(1 << 20, file),
             position: position.clone(),
         };
-        let mcap = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(options.zstd_level)
+        let mcap = options
+            .compression
+            .apply(mcap::WriteOptions::new())
             // Compression runs on the recorder thread only: no zstd worker pool competing with
             // the solvers for cores.
             .compression_threads(0)

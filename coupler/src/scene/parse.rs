@@ -68,8 +68,34 @@ pub(crate) fn parse_scene(text: &str) -> Result<Scene, Vec<SceneProblem>> {
     if !walker.out.is_empty() {
         return Err(walker.out);
     }
-    toml::from_str::<Scene>(text)
-        .map_err(|e| vec![problem_at(text, e.span(), "<scene>", e.message().trim().to_string())])
+    toml::from_str::<Scene>(text).map_err(|e| {
+        let field = e
+            .span()
+            .and_then(|span| path_at(root.get_ref(), span.start, ""))
+            .unwrap_or_else(|| "<scene>".to_string());
+        vec![problem_at(text, e.span(), &field, e.message().trim().to_string())]
+    })
+}
+
+/// The dotted path (`recording.compression`, `particles.list[3].radius_m`) of the innermost
+/// value whose span holds byte `offset`, for errors that serde reports by position only.
+fn path_at(table: &DeTable<'_>, offset: usize, prefix: &str) -> Option<String> {
+    table.iter().find_map(|(key, v)| {
+        let path = join(prefix, key.get_ref());
+        value_path_at(v, offset, path)
+    })
+}
+
+fn value_path_at(v: &Spanned<DeValue<'_>>, offset: usize, path: String) -> Option<String> {
+    let inner = match v.get_ref() {
+        DeValue::Table(t) => path_at(t, offset, &path),
+        DeValue::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, item)| value_path_at(item, offset, format!("{path}[{i}]"))),
+        _ => None,
+    };
+    inner.or_else(|| v.span().contains(&offset).then_some(path))
 }
 
 /// Span of the value at a dotted path such as `particles.list[3].position_m`, if present.

@@ -463,6 +463,10 @@ pub struct Recording {
     /// Publish Foxglove particle spheres and a field slice every this many steps; 0 = off.
     /// Default: 0.
     pub foxglove_every: u32,
+    /// Chunk compression of the log: "zstd", "zstd:LEVEL" (-7 to 22; "zstd" is level 1;
+    /// negative levels are faster and larger), "lz4" or "none". Default: "zstd:-3" (a third
+    /// of level 1's CPU time for 40 % more bytes; README, "Process mode").
+    pub compression: crate::record::LogCompression,
 }
 
 impl Default for Recording {
@@ -472,6 +476,7 @@ impl Default for Recording {
             every_n: 10,
             flight_steps: 100,
             foxglove_every: 0,
+            compression: crate::record::LogCompression::default(),
         }
     }
 }

@@ -7,7 +7,7 @@
 //! so serialising a message allocates nothing once the buffers have grown.
 
 use std::borrow::Cow;
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::fmt;
 use std::io::Write as _;
 
@@ -25,6 +25,32 @@ thread_local! {
     /// The blob of a binary process frame, while one is encoded or decoded on this thread
     /// ([`with_blob_sink`], [`with_blob_source`]).
     static BLOB: RefCell<Blob> = const { RefCell::new(Blob::Off) };
+    /// Bytes written so far by the JSON writer of a spliced encoding ([`encode_json_spliced`]).
+    static JSON_POS: Cell<usize> = const { Cell::new(0) };
+    /// The skeleton and the mark list of a spliced encoding, kept between calls.
+    static SPLICE: RefCell<SpliceScratch> = const { RefCell::new(SpliceScratch::new()) };
+}
+
+/// Where a bulk array goes in a spliced encoding: its placeholder `""` at byte `at` of the
+/// skeleton, its little-endian bytes at `offset..offset + len` of the blob.
+#[derive(Debug, Clone, Copy)]
+struct Mark {
+    at: usize,
+    offset: usize,
+    len: usize,
+}
+
+/// Buffers of a spliced encoding, reused so that encoding allocates nothing once they have grown.
+struct SpliceScratch {
+    skeleton: Vec<u8>,
+    blob: Vec<u8>,
+    marks: Vec<Mark>,
+}
+
+impl SpliceScratch {
+    const fn new() -> Self {
+        Self { skeleton: Vec::new(), blob: Vec::new(), marks: Vec::new() }
+    }
 }
 
 /// What the bulk arrays serialised on this thread do with their bytes.
@@ -35,6 +61,9 @@ enum Blob {
     Sink(Vec<u8>),
     /// Deserialising a binary frame: references are read from here.
     Source(Vec<u8>),
+    /// A spliced JSON encoding: arrays append their bytes to the blob, note where their
+    /// placeholder goes, and serialise `""`.
+    Splice(Vec<u8>, Vec<Mark>),
 }
 
 /// The prefix of a bulk array stored in a frame's blob: `"bin:OFFSET:LEN"` (byte offset and
@@ -87,13 +116,117 @@ fn serialize_into_blob<T: LeElement, S: Serializer>(
         }
         _ => None,
     });
-    let Some(offset) = at else { return Err(serializer) };
+    let Some(offset) = at else {
+        return match splice_mark(values) {
+            true => Ok(serializer.serialize_str("")),
+            false => Err(serializer),
+        };
+    };
     // "bin:" + two u64 in decimal (at most 20 digits each) + ":" fits in 48 bytes.
     let mut buf = [0u8; 48];
     let mut w = &mut buf[..];
     let _ = write!(w, "{BLOB_REF_PREFIX}{offset}:{}", values.len() * T::SIZE);
     let n = 48 - w.len();
     Ok(serializer.serialize_str(std::str::from_utf8(&buf[..n]).unwrap_or_default()))
+}
+
+/// In a spliced encoding, appends `values` to the blob and marks the placeholder about to be
+/// written at the JSON writer's position; false when no spliced encoding is running.
+fn splice_mark<T: LeElement>(values: &[T]) -> bool {
+    BLOB.with(|b| match &mut *b.borrow_mut() {
+        Blob::Splice(blob, marks) => {
+            let offset = blob.len();
+            put_all_le(values, blob);
+            marks.push(Mark { at: JSON_POS.get(), offset, len: blob.len() - offset });
+            true
+        }
+        _ => false,
+    })
+}
+
+/// A `Write` into a `Vec` that publishes its length in [`JSON_POS`] after every write.
+struct PosWriter<'a>(&'a mut Vec<u8>);
+
+impl std::io::Write for PosWriter<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.write_all(buf)?;
+        Ok(buf.len())
+    }
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        self.0.extend_from_slice(buf);
+        JSON_POS.set(self.0.len());
+        Ok(())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Appends the JSON of `value` to `out`, byte for byte what `serde_json::to_writer` writes,
+/// with the bulk arrays' base64 written straight into `out`.
+///
+/// serde_json would scan every base64 string for characters to escape and copy it twice; here
+/// the value is serialised with each bulk array as a placeholder `""` (its bytes go to a blob,
+/// its position to a mark), and the output is assembled from the skeleton with the base64 of
+/// each array encoded into place. No allocation once the per-thread buffers have grown.
+pub fn encode_json_spliced<T: Serialize + ?Sized>(
+    value: &T,
+    out: &mut Vec<u8>,
+) -> Result<(), serde_json::Error> {
+    let (mut skeleton, blob, marks) = SPLICE.with(|s| {
+        let mut s = s.borrow_mut();
+        (std::mem::take(&mut s.skeleton), std::mem::take(&mut s.blob), std::mem::take(&mut s.marks))
+    });
+    skeleton.clear();
+    JSON_POS.set(0);
+    let previous =
+        BLOB.with(|b| std::mem::replace(&mut *b.borrow_mut(), Blob::Splice(blob, marks)));
+    let r = serde_json::to_writer(PosWriter(&mut skeleton), value);
+    let state = BLOB.with(|b| std::mem::replace(&mut *b.borrow_mut(), previous));
+    let Blob::Splice(mut blob, mut marks) = state else {
+        unreachable!("only this function sets the splice mode, and it restores it")
+    };
+    let r = r.and_then(|()| assemble(&skeleton, &blob, &marks, out));
+    blob.clear();
+    marks.clear();
+    SPLICE.with(|s| {
+        let mut s = s.borrow_mut();
+        s.skeleton = skeleton;
+        s.blob = blob;
+        s.marks = marks;
+    });
+    r
+}
+
+/// Writes `skeleton` to `out` with the base64 of each marked blob range in its placeholder.
+fn assemble(
+    skeleton: &[u8],
+    blob: &[u8],
+    marks: &[Mark],
+    out: &mut Vec<u8>,
+) -> Result<(), serde_json::Error> {
+    let text: usize = marks.iter().map(|m| m.len.div_ceil(3) * 4).sum();
+    out.reserve(skeleton.len() + text);
+    let mut from = 0;
+    for m in marks {
+        if skeleton.get(m.at..m.at + 2) != Some(b"\"\"") || m.at < from {
+            return Err(serde::ser::Error::custom(format!(
+                "internal: no array placeholder at byte {} of the JSON (a serializer that \
+                 buffers its output cannot splice)",
+                m.at
+            )));
+        }
+        out.extend_from_slice(&skeleton[from..=m.at]);
+        let start = out.len();
+        out.resize(start + m.len.div_ceil(3) * 4, 0);
+        let n = STANDARD
+            .encode_slice(&blob[m.offset..m.offset + m.len], &mut out[start..])
+            .map_err(serde::ser::Error::custom)?;
+        out.truncate(start + n);
+        from = m.at + 1;
+    }
+    out.extend_from_slice(&skeleton[from..]);
+    Ok(())
 }
 
 /// Reads the values a `"bin:OFFSET:LEN"` reference (`reference` is the text after the prefix)

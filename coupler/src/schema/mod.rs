@@ -300,19 +300,21 @@ impl Message {
     }
 
     /// Appends the JSON encoding of the message to `out` (no allocation once `out` and the
-    /// per-thread base64 scratch have grown).
+    /// per-thread scratch have grown). The bytes are those of `serde_json::to_writer`; the
+    /// base64 of the bulk arrays is spliced in ([`arrays::encode_json_spliced`]).
     pub fn encode_json(&self, out: &mut Vec<u8>) -> Result<(), CouplerError> {
+        use arrays::encode_json_spliced as to_writer;
         let r = match self {
-            Message::Hello(m) => serde_json::to_writer(&mut *out, m),
-            Message::Step(m) => serde_json::to_writer(&mut *out, m),
-            Message::Kinematics(m) => serde_json::to_writer(&mut *out, m),
-            Message::Occupancy(m) => serde_json::to_writer(&mut *out, m),
-            Message::DemDiagnostics(m) => serde_json::to_writer(&mut *out, m),
-            Message::Loads(m) => serde_json::to_writer(&mut *out, m),
-            Message::FluidDiagnostics(m) => serde_json::to_writer(&mut *out, m),
-            Message::Fault(m) => serde_json::to_writer(&mut *out, m),
-            Message::VizParticles(m) => serde_json::to_writer(&mut *out, m),
-            Message::VizGrid(m) => serde_json::to_writer(&mut *out, m),
+            Message::Hello(m) => to_writer(m, out),
+            Message::Step(m) => to_writer(m, out),
+            Message::Kinematics(m) => to_writer(m, out),
+            Message::Occupancy(m) => to_writer(m, out),
+            Message::DemDiagnostics(m) => to_writer(m, out),
+            Message::Loads(m) => to_writer(m, out),
+            Message::FluidDiagnostics(m) => to_writer(m, out),
+            Message::Fault(m) => to_writer(m, out),
+            Message::VizParticles(m) => to_writer(m, out),
+            Message::VizGrid(m) => to_writer(m, out),
         };
         r.map_err(|e| CouplerError::Encode {
             message: self.channel().schema_name().to_string(),
