@@ -409,6 +409,10 @@ pub struct RunSummary {
     pub logs: Vec<String>,
     /// Checkpoints: how many this segment wrote, the last one, or why there are none.
     pub checkpoint: String,
+    /// Process mode with both sides children: exchange requests the coupler passed from the
+    /// DEM child to the fluid child as they came (PROTOCOL.md, "Relay"); 0 otherwise.
+    #[serde(default)]
+    pub relayed_exchanges: u64,
 }
 
 /// Options of [`run`] that do not come from the scene.
@@ -555,7 +559,7 @@ pub fn run(
         None => None,
     };
     let log = recorder.as_ref().map(|r| r.path.clone());
-    let (steps, substeps, t_end, n_particles, last, stages, figures, plan) = result?;
+    let (steps, substeps, t_end, n_particles, last, stages, figures, plan, relayed) = result?;
     progress.end(t_end, steps);
     let summary = RunSummary {
         scene: s.name.clone(),
@@ -576,6 +580,7 @@ pub fn run(
         resumed_from_step: resume.map(|c| c.header.step),
         logs,
         checkpoint: plan.describe(),
+        relayed_exchanges: relayed,
     };
     if opts.write_summary {
         let path = opts.out_dir.join("summary.json");
@@ -587,8 +592,10 @@ pub fn run(
     Ok(summary)
 }
 
+/// Steps, sub-steps, end time, particles, last step, stage totals, figures, checkpoints,
+/// relayed exchanges.
 type DriveResult =
-    (u64, u64, f64, usize, Option<StepRecord>, StageTotals, Vec<PathBuf>, CheckpointPlan);
+    (u64, u64, f64, usize, Option<StepRecord>, StageTotals, Vec<PathBuf>, CheckpointPlan, u64);
 
 /// What [`drive`] runs besides the coupling itself.
 struct DriveSpec {
@@ -786,30 +793,45 @@ fn side_backends(
         Ok(Some(spec))
     };
     let at_start = |e: CouplerError| (e, 0, 0.0);
-    let fluid: Box<dyn FluidBackend> =
-        match spec(crate::schema::Side::Fluid, &t.fluid.process).map_err(at_start)? {
-            Some(p) => Box::new(FluidProcess::spawn(&p, ctx).map_err(at_start)?),
-            None => {
-                let f = crate::backend::build::build_fluid(setup).map_err(at_start)?;
-                if mode == Mode::InProcess {
-                    Box::new(f)
-                } else {
-                    Box::new(FluidThread::spawn(f).map_err(at_start)?)
-                }
+    let fluid_spec = spec(crate::schema::Side::Fluid, &t.fluid.process).map_err(at_start)?;
+    let dem_spec = spec(crate::schema::Side::Dem, &t.dem.process).map_err(at_start)?;
+    // Both sides children: the DEM's reply goes on to the fluid child as it came.
+    let relay = (fluid_spec.is_some() && dem_spec.is_some())
+        .then(crate::transport::process::Relay::default);
+    let fluid: Box<dyn FluidBackend> = match fluid_spec {
+        Some(p) => {
+            let mut f = FluidProcess::spawn(&p, ctx).map_err(at_start)?;
+            if let Some(r) = &relay {
+                f.relay_from(r.clone());
             }
-        };
-    let dem: Box<dyn DemBackend> =
-        match spec(crate::schema::Side::Dem, &t.dem.process).map_err(at_start)? {
-            Some(p) => Box::new(DemProcess::spawn(&p, ctx).map_err(at_start)?),
-            None => {
-                let d = crate::backend::build::build_dem(setup).map_err(at_start)?;
-                if mode == Mode::InProcess {
-                    Box::new(d)
-                } else {
-                    Box::new(DemThread::spawn(d).map_err(at_start)?)
-                }
+            Box::new(f)
+        }
+        None => {
+            let f = crate::backend::build::build_fluid(setup).map_err(at_start)?;
+            if mode == Mode::InProcess {
+                Box::new(f)
+            } else {
+                Box::new(FluidThread::spawn(f).map_err(at_start)?)
             }
-        };
+        }
+    };
+    let dem: Box<dyn DemBackend> = match dem_spec {
+        Some(p) => {
+            let mut d = DemProcess::spawn(&p, ctx).map_err(at_start)?;
+            if let Some(r) = relay {
+                d.relay_to(r);
+            }
+            Box::new(d)
+        }
+        None => {
+            let d = crate::backend::build::build_dem(setup).map_err(at_start)?;
+            if mode == Mode::InProcess {
+                Box::new(d)
+            } else {
+                Box::new(DemThread::spawn(d).map_err(at_start)?)
+            }
+        }
+    };
     Ok((fluid, dem))
 }
 
@@ -882,6 +904,7 @@ fn drive<F: FluidBackend, D: DemBackend>(
         c.totals().clone(),
         figures,
         plan,
+        c.fluid.relayed_exchanges(),
     ))
 }
 

@@ -127,6 +127,15 @@ fn thread_process_and_in_process_runs_are_bit_identical() {
         })
         .max();
     assert!(contacts.unwrap_or(0) > 0, "the scene must make contacts to test them");
+    // Both sides were children: every `exchange` went to the fluid child as the DEM child's
+    // reply, relayed without re-encoding (PROTOCOL.md, "Relay"), and the runs still agree.
+    let relayed = |out: &Path| -> u64 {
+        let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+        let v: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
+        v["stages"][0]["detail"]["relayed_exchanges"].as_u64().expect("relayed_exchanges")
+    };
+    assert_eq!(relayed(&dir.join("process")), 20, "process mode relays each step's exchange");
+    assert_eq!(relayed(&dir.join("thread")), 0, "thread mode has nothing to relay");
     // Process mode again with every bulk array as base64 (`transport.bulk`), not binary blobs.
     let b64_scene = dir.join("scene-base64.toml");
     std::fs::write(&b64_scene, format!("{CONTACT_SCENE}\n[transport]\nbulk = \"base64\"\n"))
@@ -135,6 +144,7 @@ fn thread_process_and_in_process_runs_are_bit_identical() {
     let (code, _, err) =
         cosim(&["run", s(&b64_scene), "--out", s(&out), "--quiet", "--mode", "process"]);
     assert_eq!(code, Some(0), "process, base64: {err}");
+    assert_eq!(relayed(&out), 20, "base64 replies are relayed as well");
     logs.push(out.join("run.mcap"));
     for other in [&logs[0], &logs[2], &logs[3]] {
         let (code, out, err) = cosim(&["diff", s(&logs[1]), s(other)]);

@@ -56,6 +56,11 @@ pub trait FluidBackend: Send {
     /// The current fluid state (velocity, pressure, ρ̄), for the run's outputs; `step` is the
     /// number of steps taken.
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError>;
+    /// Exchange requests passed on from the DEM child as they came, without decoding and
+    /// encoding (a fluid child beside a DEM child; 0 for every other backend).
+    fn relayed_exchanges(&self) -> u64 {
+        0
+    }
     /// The state this side keeps across steps, for a checkpoint (`None`: this backend cannot
     /// checkpoint, and the run writes none).
     fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
@@ -130,6 +135,9 @@ impl<T: FluidBackend + ?Sized> FluidBackend for Box<T> {
     }
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
         (**self).snapshot(step)
+    }
+    fn relayed_exchanges(&self) -> u64 {
+        (**self).relayed_exchanges()
     }
     fn save_state(&mut self) -> Result<Option<SideState>, CouplerError> {
         (**self).save_state()

@@ -110,6 +110,11 @@ struct ChildSide {
     /// The bulk encoding the child chose in `welcome` (what it is sent).
     bulk: Bulk,
     writer: wire::FrameWriter,
+    /// Keep the last reply's raw frame in `last_raw` instead of recycling it at once (the DEM
+    /// side of a [`Relay`]).
+    keep_raw: bool,
+    /// The last reply as read, when `keep_raw` is set.
+    last_raw: wire::RawFrame,
 }
 
 fn timeout(seconds: f64) -> Duration {
@@ -210,6 +215,8 @@ impl ChildSide {
             bulk: Bulk::Base64,
             writer: wire::FrameWriter::default(),
             checkpoint: false,
+            keep_raw: false,
+            last_raw: wire::RawFrame::default(),
         })
     }
 
@@ -329,11 +336,36 @@ impl ChildSide {
         }
     }
 
-    /// Decodes a frame and hands its buffers back to the reader thread.
+    /// Decodes a frame and hands its buffers back to the reader thread (with `keep_raw`, the
+    /// frame is kept in `last_raw` and the one kept before goes back instead).
     fn decode_and_recycle(&mut self, raw: &mut wire::RawFrame) -> Result<Frame, String> {
         let f = wire::decode_frame(raw);
+        if self.keep_raw {
+            std::mem::swap(raw, &mut self.last_raw);
+        }
         let _ = self.free.try_send(std::mem::take(raw));
         f
+    }
+
+    /// Sends a frame already encoded as `blob` (may be empty) and its JSON `line` (with its
+    /// `\n`).
+    fn send_raw(&mut self, kind: &str, blob: &[u8], line: &[u8]) -> Result<(), CouplerError> {
+        if self.failed {
+            return Err(self.error(FaultKind::PeerExited, "the child already failed".into()));
+        }
+        let r = match self.stdin.as_mut() {
+            Some(w) => wire::write_raw_frame(w, blob, line),
+            None => Err(std::io::Error::other("stdin closed")),
+        };
+        if let Err(e) = r {
+            let status = self.exit_status();
+            let tail = self.stderr_lines();
+            return Err(self.error(
+                FaultKind::PeerExited,
+                format!("cannot send `{kind}` ({e}): the child {status}{tail}"),
+            ));
+        }
+        Ok(())
     }
 
     fn call(&mut self, frame: &Frame) -> Result<Frame, CouplerError> {
@@ -475,6 +507,10 @@ pub struct FluidProcess {
     /// The `exchange` request of the last step, kept so the next one reuses its occupancy
     /// buffers (megabytes per step; the kinematics, a few kB, are cloned anew).
     exchange_req: Option<Frame>,
+    /// Where the DEM child's last reply waits to be relayed, when both sides are children.
+    relay: Option<Relay>,
+    /// Exchange requests relayed so far.
+    relayed: u64,
 }
 
 impl FluidProcess {
@@ -488,7 +524,12 @@ impl FluidProcess {
                 "its `welcome` has no `grid`; the fluid side must send its grid".into(),
             ));
         };
-        Ok(Self { child, grid, exchange_req: None })
+        Ok(Self { child, grid, exchange_req: None, relay: None, relayed: 0 })
+    }
+
+    /// Relays the DEM child's replies through `relay` (see [`Relay`]).
+    pub fn relay_from(&mut self, relay: Relay) {
+        self.relay = Some(relay);
     }
 
     fn exchanged(&mut self, req: &Frame) -> Result<ExchangeReport, CouplerError> {
@@ -534,6 +575,22 @@ impl FluidBackend for FluidProcess {
         kin: &ParticleKinematics,
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError> {
+        if let Some(relay) = &self.relay {
+            let mut slot = relay.0.lock().unwrap_or_else(|p| p.into_inner());
+            // A blob goes only to a child that asked for binary frames.
+            let fits = |r: &RelayFrame| self.child.bulk == Bulk::Binary || r.blob.is_empty();
+            if let Some(r) = slot.as_mut().filter(|r| r.holds(kin, occ) && fits(r)) {
+                r.ready = false;
+                let sent = self.child.send_raw("exchange", &r.blob, &r.line);
+                drop(slot);
+                sent?;
+                self.relayed += 1;
+                return match self.child.recv("exchange", self.child.step_timeout)? {
+                    Frame::Exchanged { report } => Ok(report),
+                    other => Err(self.child.unexpected("exchange", &other, "exchanged")),
+                };
+            }
+        }
         let req = match self.exchange_req.take() {
             Some(Frame::Exchange { mut kinematics, mut occupancy }) => {
                 kinematics.clone_from(kin);
@@ -545,6 +602,10 @@ impl FluidBackend for FluidProcess {
         let r = self.exchanged(&req);
         self.exchange_req = Some(req);
         r
+    }
+
+    fn relayed_exchanges(&self) -> u64 {
+        self.relayed
     }
 
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
@@ -580,10 +641,116 @@ fn copy_occupancy(dst: &mut Occupancy, src: &Occupancy) {
     }
 }
 
+/// Hands the DEM child's `dem_advanced` reply to the fluid child as its `exchange` request
+/// without decoding and re-encoding it: the blob goes on unchanged and the frame line is the
+/// reply's `kinematics` and `occupancy` JSON (blob references) under `"type": "exchange"`.
+///
+/// The driver passes the fluid side exactly what the DEM side returned (PROTOCOL.md, "One
+/// coupling step"), so the relayed bytes decode to the values the coupler checked and recorded.
+/// [`RelayFrame::holds`] makes sure of it: the values must be the very ones decoded from the
+/// reply (the same buffers, steps and lengths); anything else is encoded as usual.
+#[derive(Debug, Clone, Default)]
+pub struct Relay(Arc<Mutex<Option<RelayFrame>>>);
+
+/// The last `dem_advanced` reply, ready to go to the fluid child.
+#[derive(Debug)]
+struct RelayFrame {
+    /// Whether it holds a reply not relayed yet.
+    ready: bool,
+    /// The reply's blob (empty for a base64 reply).
+    blob: Vec<u8>,
+    /// The `exchange` frame line, with its `\n`.
+    line: Vec<u8>,
+    /// What identifies the decoded values ([`relay_key`]).
+    key: RelayKey,
+}
+
+/// Steps, then address and length of each bulk array, and the grid dims of each list.
+type RelayKey = [usize; 48];
+
+/// The steps, addresses and lengths that identify decoded kinematics and occupancy: moving the
+/// values out of the decoded frame keeps their buffers, any copy or rebuild does not.
+fn relay_key(kin: &ParticleKinematics, occ: &Occupancy) -> RelayKey {
+    let mut key = [0usize; 48];
+    let mut at = 0;
+    let mut put = |v: usize| {
+        key[at] = v;
+        at += 1;
+    };
+    put(kin.step as usize);
+    put(occ.step as usize);
+    for (p, n) in [
+        (kin.ids.as_ptr().cast::<u8>(), kin.ids.len()),
+        (kin.positions_m.as_ptr().cast(), kin.positions_m.len()),
+        (kin.velocities_m_s.as_ptr().cast(), kin.velocities_m_s.len()),
+        (kin.angular_velocities_rad_s.as_ptr().cast(), kin.angular_velocities_rad_s.len()),
+        (kin.orientations.as_ptr().cast(), kin.orientations.len()),
+    ] {
+        put(p as usize);
+        put(n);
+    }
+    for s in [&occ.centre, &occ.face_x, &occ.face_y, &occ.face_z] {
+        s.dims.iter().for_each(|&d| put(d as usize));
+        for (p, n) in [
+            (s.particle.as_ptr().cast::<u8>(), s.particle.len()),
+            (s.cell.as_ptr().cast(), s.cell.len()),
+            (s.fraction.as_ptr().cast(), s.fraction.len()),
+        ] {
+            put(p as usize);
+            put(n);
+        }
+    }
+    key
+}
+
+impl Default for RelayFrame {
+    fn default() -> Self {
+        Self { ready: false, blob: Vec::new(), line: Vec::new(), key: [0; 48] }
+    }
+}
+
+/// The two payloads of a `dem_advanced` line, as raw JSON.
+#[derive(serde::Deserialize)]
+struct DemAdvancedPayload<'a> {
+    #[serde(borrow)]
+    kinematics: &'a serde_json::value::RawValue,
+    #[serde(borrow)]
+    occupancy: &'a serde_json::value::RawValue,
+}
+
+impl RelayFrame {
+    /// Takes the reply in `raw` (swapping buffers, no copy of the blob), decoded as `kin` and
+    /// `occ`; leaves it not ready if its line cannot be split.
+    fn fill(&mut self, raw: &mut wire::RawFrame, kin: &ParticleKinematics, occ: &Occupancy) {
+        self.ready = false;
+        let line = raw.line.strip_suffix(b"\n").unwrap_or(&raw.line);
+        let Ok(p) = serde_json::from_slice::<DemAdvancedPayload>(line) else { return };
+        self.line.clear();
+        self.line.extend_from_slice(b"{\"type\":\"exchange\",\"kinematics\":");
+        self.line.extend_from_slice(p.kinematics.get().as_bytes());
+        self.line.extend_from_slice(b",\"occupancy\":");
+        self.line.extend_from_slice(p.occupancy.get().as_bytes());
+        self.line.extend_from_slice(b"}\n");
+        if raw.binary {
+            std::mem::swap(&mut self.blob, &mut raw.blob);
+        } else {
+            self.blob.clear();
+        }
+        self.key = relay_key(kin, occ);
+        self.ready = true;
+    }
+
+    /// Whether this holds the reply that was decoded as `kin` and `occ`.
+    fn holds(&self, kin: &ParticleKinematics, occ: &Occupancy) -> bool {
+        self.ready && relay_key(kin, occ) == self.key
+    }
+}
+
 /// The DEM side in a child process.
 pub struct DemProcess {
     child: ChildSide,
     props: ParticleProperties,
+    relay: Option<Relay>,
 }
 
 impl DemProcess {
@@ -597,7 +764,13 @@ impl DemProcess {
                 "its `welcome` has no `properties`; the DEM side must send them".into(),
             ));
         };
-        Ok(Self { child, props })
+        Ok(Self { child, props, relay: None })
+    }
+
+    /// Offers each `dem_advanced` reply to the fluid child through `relay` (see [`Relay`]).
+    pub fn relay_to(&mut self, relay: Relay) {
+        self.child.keep_raw = true;
+        self.relay = Some(relay);
     }
 }
 
@@ -626,6 +799,11 @@ impl DemBackend for DemProcess {
         let req = Frame::AdvanceDem { control: ctl.clone(), loads: loads.clone() };
         match self.child.call(&req)? {
             Frame::DemAdvanced { kinematics, occupancy, diagnostics } => {
+                if let Some(relay) = &self.relay {
+                    let mut slot = relay.0.lock().unwrap_or_else(|p| p.into_inner());
+                    let r = slot.get_or_insert_with(RelayFrame::default);
+                    r.fill(&mut self.child.last_raw, &kinematics, &occupancy);
+                }
                 Ok((kinematics, occupancy, diagnostics))
             }
             other => Err(self.child.unexpected(req.kind(), &other, "dem_advanced")),

@@ -275,6 +275,23 @@ impl FrameWriter {
     }
 }
 
+/// Writes a frame already encoded: a `blob` record for `blob` if it is not empty, then
+/// `line` (a JSON frame line ending in `\n`); flushes.
+pub fn write_raw_frame(
+    out: &mut (impl Write + ?Sized),
+    blob: &[u8],
+    line: &[u8],
+) -> std::io::Result<()> {
+    if !blob.is_empty() {
+        serde_json::to_writer(&mut *out, &Frame::Blob { bytes: blob.len() as u64 })
+            .map_err(std::io::Error::other)?;
+        out.write_all(b"\n")?;
+        out.write_all(blob)?;
+    }
+    out.write_all(line)?;
+    out.flush()
+}
+
 /// One frame as read off a stream: its JSON line, and the blob sent before it (empty when
 /// there was none). Its buffers are reused from frame to frame.
 #[derive(Debug, Default)]
