@@ -51,11 +51,10 @@ pub struct LogOptions {
 /// three.
 ///
 /// Compression is most of the recorder's work: `cargo bench -p coupler --bench wire` prints the
-/// size and time of each choice on one occupancy message of the quick scene. The default is
-/// zstd's fast level −3: on that message (1.88 MB of JSON, mostly base64) its chunk is 70 % of
-/// the JSON, written in 5.8 ms, against level 1's 50 % in 11.7 ms (3.1 ms of either is the
-/// chunk's writing without compression), and recording every exchange of the quick scene then
-/// costs about 2 % of wall time instead of about 11 % (README, "Process mode").
+/// size and time of each choice on one occupancy message of the quick scene (1.88 MB of JSON,
+/// mostly base64). The default is zstd's fast level −3: its chunk is 70 % of the JSON against
+/// level 1's 50 %, and it took half of level 1's time on 19 Dec 2026 (5.8 against 11.7 ms) but
+/// only 10 % less on 21 Dec (10.3 against 11.6 ms); README, "Process mode", keeps the figures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LogCompression {
     /// zstd at `level`: 1 to 22 (higher: smaller and slower; 0 is zstd's default, 3), or

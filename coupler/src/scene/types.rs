@@ -464,8 +464,8 @@ pub struct Recording {
     /// Default: 0.
     pub foxglove_every: u32,
     /// Chunk compression of the log: "zstd", "zstd:LEVEL" (-7 to 22; "zstd" is level 1;
-    /// negative levels are faster and larger), "lz4" or "none". Default: "zstd:-3" (a third
-    /// of level 1's CPU time for 40 % more bytes; README, "Process mode").
+    /// negative levels are faster and larger), "lz4" or "none". Default: "zstd:-3" (faster
+    /// than level 1 for 40 % more bytes; README, "Process mode").
     pub compression: crate::record::LogCompression,
 }
 
