@@ -268,11 +268,25 @@ impl ChildSide {
     }
 
     fn send(&mut self, frame: &Frame) -> Result<(), CouplerError> {
+        self.write_checked(frame.kind(), |w, writer, bulk| writer.write(w, frame, bulk))
+    }
+
+    /// Writes one frame with `write` to the child's stdin; a failed write is the child's
+    /// fault, reported with its exit status and last stderr lines.
+    fn write_checked(
+        &mut self,
+        kind: &str,
+        write: impl FnOnce(
+            &mut BufWriter<ChildStdin>,
+            &mut wire::FrameWriter,
+            Bulk,
+        ) -> std::io::Result<()>,
+    ) -> Result<(), CouplerError> {
         if self.failed {
             return Err(self.error(FaultKind::PeerExited, "the child already failed".into()));
         }
         let r = match self.stdin.as_mut() {
-            Some(w) => self.writer.write(w, frame, self.bulk),
+            Some(w) => write(w, &mut self.writer, self.bulk),
             None => Err(std::io::Error::other("stdin closed")),
         };
         if let Err(e) = r {
@@ -280,7 +294,7 @@ impl ChildSide {
             let tail = self.stderr_lines();
             return Err(self.error(
                 FaultKind::PeerExited,
-                format!("cannot send `{}` ({e}): the child {status}{tail}", frame.kind()),
+                format!("cannot send `{kind}` ({e}): the child {status}{tail}"),
             ));
         }
         Ok(())
@@ -350,22 +364,7 @@ impl ChildSide {
     /// Sends a frame already encoded as `blob` (may be empty) and its JSON `line` (with its
     /// `\n`).
     fn send_raw(&mut self, kind: &str, blob: &[u8], line: &[u8]) -> Result<(), CouplerError> {
-        if self.failed {
-            return Err(self.error(FaultKind::PeerExited, "the child already failed".into()));
-        }
-        let r = match self.stdin.as_mut() {
-            Some(w) => wire::write_raw_frame(w, blob, line),
-            None => Err(std::io::Error::other("stdin closed")),
-        };
-        if let Err(e) = r {
-            let status = self.exit_status();
-            let tail = self.stderr_lines();
-            return Err(self.error(
-                FaultKind::PeerExited,
-                format!("cannot send `{kind}` ({e}): the child {status}{tail}"),
-            ));
-        }
-        Ok(())
+        self.write_checked(kind, |w, _, _| wire::write_raw_frame(w, blob, line))
     }
 
     fn call(&mut self, frame: &Frame) -> Result<Frame, CouplerError> {
