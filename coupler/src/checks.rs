@@ -62,7 +62,14 @@ pub fn kinematics(step: u64, k: &ParticleKinematics) -> Result<(), CouplerError>
 
 fn fractions(step: u64, name: &str, s: &SparseFractions, ids: &[u32]) -> Result<(), CouplerError> {
     let f = s.fraction.as_slice();
-    if let Some(e) = f.iter().position(|&v| !(v.is_finite() && v > 0.0 && v <= 1.0)) {
+    // In (0, 1] (which excludes NaN and ±∞), tested a block at a time without branches.
+    let fine = |v: f64| (v > 0.0) & (v <= 1.0);
+    let bad_block = f.chunks(256).position(|b| !b.iter().fold(true, |ok, &v| ok & fine(v)));
+    let first_bad = bad_block.and_then(|b| {
+        let start = b * 256;
+        f[start..].iter().position(|&v| !fine(v)).map(|e| start + e)
+    });
+    if let Some(e) = first_bad {
         let [nx, ny, _] = s.dims;
         let lin = s.cell.as_slice().get(e).copied().unwrap_or(0);
         let (nx, ny) = (nx.max(1), ny.max(1));

@@ -63,6 +63,14 @@ pub struct StepRecord {
     pub exchange: ExchangeReport,
 }
 
+impl StepRecord {
+    /// Gives the record's bulk lists back to this thread's free list (`schema::pool`), where
+    /// the next step's decoded messages find them.
+    pub fn recycle(self) {
+        self.occupancy.recycle();
+    }
+}
+
 /// Wall time of the stages summed over a run, s.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageTotals {
@@ -361,7 +369,10 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         let mut last = None;
         while self.t_s < t_end_s * (1.0 - 1e-12) {
             let dt = self.next_dt(t_end_s)?;
-            last = Some(self.step(dt)?);
+            let rec = self.step(dt)?;
+            if let Some(old) = last.replace(rec) {
+                old.recycle();
+            }
             progress.update(self.t_s, self.step);
         }
         Ok(last)
@@ -884,7 +895,10 @@ fn drive<F: FluidBackend, D: DemBackend>(
     let mut last = None;
     while c.t_s() < duration * (1.0 - 1e-12) {
         let dt = c.next_dt(duration).map_err(at(&c))?;
-        last = Some(c.step(dt).map_err(at(&c))?);
+        let rec = c.step(dt).map_err(at(&c))?;
+        if let Some(old) = last.replace(rec) {
+            old.recycle();
+        }
         progress.update(c.t_s(), c.steps());
         observe(&mut c, outputs.as_mut()).map_err(at(&c))?;
         plan.maybe_write(&mut c, outputs.as_ref(), false, progress).map_err(at(&c))?;

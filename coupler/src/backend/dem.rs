@@ -365,7 +365,8 @@ impl DemBackend for DemAdapter {
             n_sub: ctl.n_sub,
             stage_time_s: stage,
         };
-        Ok((kin, self.occ_msg.clone(), diag))
+        // From the free list: the worker gives the last reply's lists back (`Occupancy::recycle`).
+        Ok((kin, self.occ_msg.pooled_clone(), diag))
     }
 }
 

@@ -278,10 +278,15 @@ fn put_all_le<T: LeElement>(values: &[T], out: &mut Vec<u8>) {
 
 /// Replaces `out` with the values of the little-endian `bytes` (a whole number of values).
 fn get_all_le<T: LeElement>(bytes: &[u8], out: &mut Vec<T>) {
+    let n = bytes.len() / T::SIZE;
+    if out.capacity() < n {
+        // A buffer the last step's messages gave back, instead of fresh pages.
+        super::pool::give(std::mem::replace(out, super::pool::take(n)));
+    }
     out.clear();
     #[cfg(target_endian = "little")]
     {
-        out.resize(bytes.len() / T::SIZE, T::zeroed());
+        out.resize(n, T::zeroed());
         bytemuck::cast_slice_mut::<T, u8>(out).copy_from_slice(bytes);
     }
     #[cfg(not(target_endian = "little"))]
@@ -289,7 +294,7 @@ fn get_all_le<T: LeElement>(bytes: &[u8], out: &mut Vec<T>) {
 }
 
 /// Element types that can travel in a base64 array.
-pub trait LeElement: bytemuck::Pod {
+pub trait LeElement: bytemuck::Pod + super::pool::PoolElement {
     /// Size of one element in bytes.
     const SIZE: usize;
     /// Name used in schema descriptions and errors ("f64", "u32", "u64").

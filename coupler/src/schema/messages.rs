@@ -113,6 +113,25 @@ impl SparseFractions {
     pub fn is_empty(&self) -> bool {
         self.fraction.is_empty()
     }
+
+    /// A copy whose lists come from this thread's free list ([`super::pool`]).
+    pub fn pooled_clone(&self) -> Self {
+        use super::pool::copy_of;
+        Self {
+            dims: self.dims,
+            particle: copy_of(&self.particle).into(),
+            cell: copy_of(&self.cell).into(),
+            fraction: copy_of(&self.fraction).into(),
+        }
+    }
+
+    /// Gives the lists back to this thread's free list, for the next step's messages.
+    pub fn recycle(self) {
+        use super::pool::give;
+        give(self.particle.0);
+        give(self.cell.0);
+        give(self.fraction.0);
+    }
 }
 
 /// Occupancy of every particle on the fluid grid, sent by the DEM side (DESIGN §3, step 4).
@@ -129,6 +148,26 @@ pub struct Occupancy {
     pub face_y: SparseFractions,
     /// At the z-faces (where u_z lives).
     pub face_z: SparseFractions,
+}
+
+impl Occupancy {
+    /// A copy whose lists come from this thread's free list ([`super::pool`]).
+    pub fn pooled_clone(&self) -> Self {
+        Self {
+            step: self.step,
+            centre: self.centre.pooled_clone(),
+            face_x: self.face_x.pooled_clone(),
+            face_y: self.face_y.pooled_clone(),
+            face_z: self.face_z.pooled_clone(),
+        }
+    }
+
+    /// Gives the lists back to this thread's free list, for the next step's messages.
+    pub fn recycle(self) {
+        for s in [self.centre, self.face_x, self.face_y, self.face_z] {
+            s.recycle();
+        }
+    }
 }
 
 /// Hydrodynamic force and torque per particle, sent by the fluid side (DESIGN §3, step 2).

@@ -10,6 +10,7 @@ pub mod arrays;
 pub mod foxglove;
 pub mod handshake;
 pub mod messages;
+pub mod pool;
 pub mod real;
 pub mod saved;
 pub mod snapshot;

@@ -99,31 +99,43 @@ impl SparseRuns {
             ));
         }
         let entries = self.fraction.len();
-        let mut particle = Vec::with_capacity(entries);
-        let mut cell = Vec::with_capacity(entries);
+        // Validate every run first, then fill the two lists slice by slice.
+        let mut held = 0usize;
         for r in 0..runs {
-            let (p, c, n) = (self.run_particle[r], self.run_cell[r], self.run_len[r]);
+            let (c, n) = (self.run_cell[r], self.run_len[r]);
             if n == 0 {
                 return Err(format!("run {r} has run_len 0 (a run holds at least one entry)"));
             }
-            if n as usize > entries - particle.len() {
+            if n as usize > entries - held {
                 return Err(format!(
                     "the runs hold more entries than the {entries} values of fraction (run {r})"
                 ));
             }
-            let Some(last) = c.checked_add(n - 1) else {
+            if c.checked_add(n - 1).is_none() {
                 return Err(format!(
                     "run {r} (run_cell {c}, run_len {n}) passes the largest cell index"
                 ));
-            };
-            particle.extend(std::iter::repeat_n(p, n as usize));
-            cell.extend(c..=last);
+            }
+            held += n as usize;
         }
-        if particle.len() != entries {
-            return Err(format!(
-                "the runs hold {} entries but fraction has {entries} values",
-                particle.len()
-            ));
+        if held != entries {
+            return Err(format!("the runs hold {held} entries but fraction has {entries} values"));
+        }
+        let mut particle = super::pool::take(entries);
+        let mut cell = super::pool::take(entries);
+        particle.resize(entries, 0);
+        cell.resize(entries, 0);
+        let mut at = 0;
+        for r in 0..runs {
+            let (p, c, n) = (self.run_particle[r], self.run_cell[r], self.run_len[r] as usize);
+            particle[at..at + n].fill(p);
+            for (m, x) in cell[at..at + n].iter_mut().enumerate() {
+                *x = c + m as u32;
+            }
+            at += n;
+        }
+        for runs in [self.run_particle, self.run_cell, self.run_len] {
+            super::pool::give(runs.0);
         }
         Ok(SparseFractions {
             dims: self.dims,

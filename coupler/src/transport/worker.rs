@@ -168,7 +168,9 @@ pub fn serve_fluid<F: FluidBackend>(
                     .map(|(loads, diagnostics)| Frame::FluidAdvanced { loads, diagnostics })
             }
             Ok(Frame::Exchange { kinematics, occupancy }) => {
-                backend.exchange(&kinematics, &occupancy).map(|report| Frame::Exchanged { report })
+                let r = backend.exchange(&kinematics, &occupancy);
+                occupancy.recycle();
+                r.map(|report| Frame::Exchanged { report })
             }
             Ok(Frame::Snapshot { step: s }) => {
                 backend.snapshot(s).map(|snapshot| Frame::FluidSnapshot { snapshot })
@@ -224,6 +226,9 @@ pub fn serve_dem<D: DemBackend>(
         };
         let frame = answer.unwrap_or_else(|e| error_frame(step, &e));
         conn.reply(step, &frame)?;
+        if let Frame::DemAdvanced { occupancy, .. } = frame {
+            occupancy.recycle();
+        }
     }
     Ok(())
 }
