@@ -63,14 +63,6 @@ pub struct StepRecord {
     pub exchange: ExchangeReport,
 }
 
-impl StepRecord {
-    /// Gives the record's bulk lists back to this thread's free list (`schema::pool`), where
-    /// the next step's decoded messages find them.
-    pub fn recycle(self) {
-        self.occupancy.recycle();
-    }
-}
-
 /// Wall time of the stages summed over a run, s.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageTotals {
@@ -360,6 +352,12 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         Ok(())
     }
 
+    /// Hands a finished step's occupancy back to the DEM side, whose lists the next step's
+    /// occupancy reuses (`schema::pool`); the rest of the record is dropped.
+    pub fn recycle(&mut self, rec: StepRecord) {
+        self.dem.recycle(rec.occupancy);
+    }
+
     /// Steps until `t_end_s`, reporting progress; returns the last step's record.
     pub fn run_until(
         &mut self,
@@ -371,7 +369,7 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
             let dt = self.next_dt(t_end_s)?;
             let rec = self.step(dt)?;
             if let Some(old) = last.replace(rec) {
-                old.recycle();
+                self.recycle(old);
             }
             progress.update(self.t_s, self.step);
         }
@@ -897,7 +895,7 @@ fn drive<F: FluidBackend, D: DemBackend>(
         let dt = c.next_dt(duration).map_err(at(&c))?;
         let rec = c.step(dt).map_err(at(&c))?;
         if let Some(old) = last.replace(rec) {
-            old.recycle();
+            c.recycle(old);
         }
         progress.update(c.t_s(), c.steps());
         observe(&mut c, outputs.as_mut()).map_err(at(&c))?;

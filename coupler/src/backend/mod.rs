@@ -99,6 +99,13 @@ pub trait DemBackend: Send {
     fn restore_state(&mut self, _state: SideState) -> Result<(), CouplerError> {
         Err(no_restore("dem"))
     }
+    /// Takes back an occupancy this side returned, once the coupler is done with it, so its
+    /// lists can be reused (`schema::pool`). The default gives them to the calling thread's
+    /// free list, right where a backend that decodes or builds occupancies on that thread
+    /// finds them; a backend on another thread sends them there.
+    fn recycle(&mut self, occupancy: Occupancy) {
+        occupancy.recycle();
+    }
 }
 
 fn no_restore(side: &str) -> CouplerError {
@@ -169,6 +176,9 @@ impl<T: DemBackend + ?Sized> DemBackend for Box<T> {
     }
     fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
         (**self).restore_state(state)
+    }
+    fn recycle(&mut self, occupancy: Occupancy) {
+        (**self).recycle(occupancy);
     }
 }
 

@@ -38,24 +38,17 @@ pool!(u32, U32S);
 pool!(u64, U64S);
 pool!(u8, U8S);
 
-/// An empty vector with room for `n` elements. For a large one: the smallest kept buffer that holds `n`, else a
-/// new one with an eighth more room (so a list that grows a little from step to step soon fits
-/// again; the largest kept buffer, too small, is dropped to make way).
+/// An empty vector with room for `n` elements. For a large one: the smallest kept buffer that
+/// holds `n` without being more than twice that, else a new one with an eighth more room (so a
+/// list that grows a little from step to step soon fits a kept buffer again).
 pub fn take<T: PoolElement>(n: usize) -> Vec<T> {
     if n * size_of::<T>() < MIN_KEPT_BYTES {
         return Vec::with_capacity(n);
     }
     let kept = T::with_pool(|p| {
-        let fits = (0..p.len()).filter(|&i| p[i].capacity() >= n).min_by_key(|&i| p[i].capacity());
-        match fits {
-            Some(i) => Some(p.swap_remove(i)),
-            None => {
-                if let Some(i) = (0..p.len()).max_by_key(|&i| p[i].capacity()) {
-                    p.swap_remove(i);
-                }
-                None
-            }
-        }
+        let fits = |i: &usize| (n..=2 * n).contains(&p[*i].capacity());
+        let best = (0..p.len()).filter(fits).min_by_key(|&i| p[i].capacity())?;
+        Some(p.swap_remove(best))
     });
     match kept.flatten() {
         Some(mut v) => {

@@ -41,6 +41,8 @@ enum DemRequest {
     Advance(Box<(StepControl, HydroLoads)>),
     SaveState,
     RestoreState(Box<SideState>),
+    /// An occupancy the coupler is done with, for the DEM thread's free list (no reply).
+    Recycle(Box<Occupancy>),
 }
 
 enum DemReply {
@@ -227,6 +229,10 @@ impl DemThread {
                         DemRequest::RestoreState(b) => {
                             backend.restore_state(*b).map(|()| DemReply::Restored)
                         }
+                        DemRequest::Recycle(o) => {
+                            backend.recycle(*o);
+                            continue;
+                        }
                     };
                     if rep_tx.send(r).is_err() {
                         break;
@@ -295,6 +301,14 @@ impl DemBackend for DemThread {
         match self.call(DemRequest::RestoreState(Box::new(state)))? {
             DemReply::Restored => Ok(()),
             _ => Err(unexpected("dem", self.step)),
+        }
+    }
+
+    /// Sends the lists back to the DEM thread, whose adapter copies each reply into them
+    /// (a thread that has died just drops them).
+    fn recycle(&mut self, occupancy: Occupancy) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(DemRequest::Recycle(Box::new(occupancy)));
         }
     }
 }

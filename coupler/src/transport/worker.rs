@@ -227,7 +227,7 @@ pub fn serve_dem<D: DemBackend>(
         let frame = answer.unwrap_or_else(|e| error_frame(step, &e));
         conn.reply(step, &frame)?;
         if let Frame::DemAdvanced { occupancy, .. } = frame {
-            occupancy.recycle();
+            backend.recycle(occupancy);
         }
     }
     Ok(())
