@@ -352,10 +352,12 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         Ok(())
     }
 
-    /// Hands a finished step's occupancy back to the DEM side, whose lists the next step's
-    /// occupancy reuses (`schema::pool`); the rest of the record is dropped.
-    pub fn recycle(&mut self, rec: StepRecord) {
-        self.dem.recycle(rec.occupancy);
+    /// Makes `rec` the last step's record; the one it replaces hands its occupancy back to the
+    /// DEM side, whose lists the next step's occupancy reuses (`schema::pool`).
+    pub fn keep_last(&mut self, last: &mut Option<StepRecord>, rec: StepRecord) {
+        if let Some(old) = last.replace(rec) {
+            self.dem.recycle(old.occupancy);
+        }
     }
 
     /// Steps until `t_end_s`, reporting progress; returns the last step's record.
@@ -368,9 +370,7 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         while self.t_s < t_end_s * (1.0 - 1e-12) {
             let dt = self.next_dt(t_end_s)?;
             let rec = self.step(dt)?;
-            if let Some(old) = last.replace(rec) {
-                self.recycle(old);
-            }
+            self.keep_last(&mut last, rec);
             progress.update(self.t_s, self.step);
         }
         Ok(last)
@@ -894,9 +894,7 @@ fn drive<F: FluidBackend, D: DemBackend>(
     while c.t_s() < duration * (1.0 - 1e-12) {
         let dt = c.next_dt(duration).map_err(at(&c))?;
         let rec = c.step(dt).map_err(at(&c))?;
-        if let Some(old) = last.replace(rec) {
-            c.recycle(old);
-        }
+        c.keep_last(&mut last, rec);
         progress.update(c.t_s(), c.steps());
         observe(&mut c, outputs.as_mut()).map_err(at(&c))?;
         plan.maybe_write(&mut c, outputs.as_ref(), false, progress).map_err(at(&c))?;
