@@ -316,8 +316,8 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         self.t_s += dt_s;
         self.step += 1;
         self.substeps_total += n_sub as u64;
-        let rec = StepRecord { control, loads, kinematics, occupancy, fluid, dem, exchange };
-        self.record(&rec)?;
+        let mut rec = StepRecord { control, loads, kinematics, occupancy, fluid, dem, exchange };
+        self.record(&mut rec)?;
         self.totals.fluid_advance_s += (t1 - t0).as_secs_f64();
         self.totals.dem_advance_s += (t2 - t1).as_secs_f64();
         self.totals.exchange_s += (t3 - t2).as_secs_f64();
@@ -329,24 +329,28 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
         Ok(rec)
     }
 
-    fn record(&mut self, rec: &StepRecord) -> Result<(), CouplerError> {
+    /// Sends the step's messages to the recorder. The occupancy is moved, not copied, unless
+    /// the viewing messages of this step still need it: `rec.occupancy` is then left empty, and
+    /// the recorder hands the lists back once written ([`Coupling::keep_last`] recycles them).
+    fn record(&mut self, rec: &mut StepRecord) -> Result<(), CouplerError> {
         let Some(r) = &self.recorder else { return Ok(()) };
         let (s, t) = (rec.control.step, rec.control.t_s);
         let t1 = t + rec.control.dt_s;
-        let send = |ch: Channel, tt: f64, m: &dyn Fn() -> Message| -> Result<(), CouplerError> {
+        let send = |ch: Channel, tt: f64, m: &mut dyn FnMut() -> Message| {
             if r.wants(ch, s) { r.record(s, tt, m()) } else { Ok(()) }
         };
-        send(Channel::Step, t, &|| rec.control.clone().into())?;
-        send(Channel::Loads, t1, &|| rec.loads.clone().into())?;
-        send(Channel::FluidDiagnostics, t1, &|| rec.fluid.clone().into())?;
-        send(Channel::Kinematics, t1, &|| rec.kinematics.clone().into())?;
-        send(Channel::Occupancy, t1, &|| rec.occupancy.clone().into())?;
-        send(Channel::DemDiagnostics, t1, &|| rec.dem.clone().into())?;
+        let viz =
+            self.viz.as_ref().is_some_and(|v| v.wants(s + 1)) && r.wants(Channel::VizParticles, s);
+        send(Channel::Step, t, &mut || rec.control.clone().into())?;
+        send(Channel::Loads, t1, &mut || rec.loads.clone().into())?;
+        send(Channel::FluidDiagnostics, t1, &mut || rec.fluid.clone().into())?;
+        send(Channel::Kinematics, t1, &mut || rec.kinematics.clone().into())?;
+        send(Channel::Occupancy, t1, &mut || {
+            if viz { rec.occupancy.clone() } else { std::mem::take(&mut rec.occupancy) }.into()
+        })?;
+        send(Channel::DemDiagnostics, t1, &mut || rec.dem.clone().into())?;
         // Viewing messages every `foxglove_every` steps, where the recording policy admits them.
-        if let Some(v) = self.viz.as_mut()
-            && v.wants(s + 1)
-            && r.wants(Channel::VizParticles, s)
-        {
+        if viz && let Some(v) = self.viz.as_mut() {
             v.publish(r, s, t1, &rec.kinematics, &rec.occupancy)?;
         }
         Ok(())
@@ -357,6 +361,9 @@ impl<F: FluidBackend, D: DemBackend> Coupling<F, D> {
     pub fn keep_last(&mut self, last: &mut Option<StepRecord>, rec: StepRecord) {
         if let Some(old) = last.replace(rec) {
             self.dem.recycle(old.occupancy);
+        }
+        while let Some(occ) = self.recorder.as_ref().and_then(RecorderSender::take_returned) {
+            self.dem.recycle(occ);
         }
     }
 

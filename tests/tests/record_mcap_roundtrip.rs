@@ -268,3 +268,36 @@ fn policies_parse_from_text() {
     let p: RecordPolicy = serde_json::from_str(r#"{"every": 10}"#).expect("parses");
     assert_eq!(p, RecordPolicy::Every(10));
 }
+
+#[test]
+fn a_written_occupancy_comes_back_to_the_sender_for_reuse() {
+    // The driver moves each step's occupancy into the recorder instead of copying it, and takes
+    // the lists back for the next step once the recorder has written them.
+    let dir = common::test_dir("rec-returned");
+    let path = dir.join("run.mcap");
+    let policy = RecordPolicy::Exchange;
+    let rec = Recorder::start(&path, options(policy), &header(policy)).expect("recorder starts");
+    let sender = rec.sender();
+    let mut sent = Vec::new();
+    for step in 0..3 {
+        for m in common::step_messages(step, 40, 5, true) {
+            if let Message::Occupancy(o) = &m {
+                sent.push(o.clone());
+            }
+            sender.record(step, step as f64 * common::DT_S, m).expect("recorded");
+        }
+    }
+    assert_eq!(sent.len(), 3, "one occupancy per step");
+    rec.finish().expect("recorder finishes");
+    let back: Vec<_> = std::iter::from_fn(|| sender.take_returned()).collect();
+    assert_eq!(back, sent, "each written occupancy is handed back, in order, unchanged");
+    let (got, _) = read_messages(&path).expect("log reads");
+    let logged: Vec<_> = got
+        .iter()
+        .filter_map(|g| match &g.message {
+            Message::Occupancy(o) => Some(o.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(logged, sent, "and the log holds them");
+}

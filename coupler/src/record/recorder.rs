@@ -19,7 +19,7 @@ use super::policy::{FlightRing, RecordPolicy};
 use super::writer::{LogHeader, LogOptions, LogWriter, WriterStats};
 use crate::CouplerError;
 use crate::schema::foxglove::seconds_to_ns;
-use crate::schema::{Channel, Message};
+use crate::schema::{Channel, Message, Occupancy};
 
 /// Settings of a recorder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +93,9 @@ struct Shared {
     /// Wall time the recorder thread spent waiting for a busy stage to end, ns.
     deferred_ns: AtomicU64,
 }
+
+/// Occupancy messages the recorder has written, on their way back to the sender for reuse.
+const RETURNED_CAPACITY: usize = 4;
 
 /// The longest the recorder defers a message to a busy stage: past it, it writes anyway, so a
 /// run whose stages are all busy still records at full speed (only later).
@@ -178,6 +181,8 @@ pub struct RecorderSender {
     policy: RecordPolicy,
     shared: Arc<Shared>,
     path: Arc<PathBuf>,
+    /// Occupancy messages the recorder is done with (see [`RecorderSender::take_returned`]).
+    returned: Receiver<Occupancy>,
 }
 
 impl RecorderSender {
@@ -216,6 +221,14 @@ impl RecorderSender {
         }
     }
 
+    /// An occupancy message the recorder has written and handed back, if one is waiting. The
+    /// sender gives its lists back to whoever fills the next one (`DemBackend::recycle`), so
+    /// recording an occupancy moves it instead of copying its ≈ 2 MB on the coupling thread.
+    /// Messages not taken are dropped once a few are waiting.
+    pub fn take_returned(&self) -> Option<Occupancy> {
+        self.returned.try_recv().ok()
+    }
+
     fn stopped(&self) -> CouplerError {
         let detail =
             self.shared.failure().unwrap_or_else(|| "the recorder thread has stopped".to_string());
@@ -251,6 +264,7 @@ impl Recorder {
         options.policy.validate()?;
         let writer = LogWriter::create(path, options.log.clone(), header)?;
         let (tx, rx) = crossbeam_channel::bounded(options.queue_capacity.max(1));
+        let (give_back, returned) = crossbeam_channel::bounded(RETURNED_CAPACITY);
         let shared = Arc::new(Shared::default());
         let thread_shared = shared.clone();
         let policy = options.policy;
@@ -258,14 +272,20 @@ impl Recorder {
             .name("cosim-recorder".to_string())
             .spawn(move || {
                 lower_priority();
-                run(writer, rx, policy, thread_shared)
+                run(writer, rx, give_back, policy, thread_shared)
             })
             .map_err(|e| CouplerError::Record {
                 path: path.display().to_string(),
                 detail: format!("cannot start the recorder thread: {e}"),
             })?;
         Ok(Recorder {
-            sender: RecorderSender { tx, policy, shared, path: Arc::new(path.to_path_buf()) },
+            sender: RecorderSender {
+                tx,
+                policy,
+                shared,
+                path: Arc::new(path.to_path_buf()),
+                returned,
+            },
             join: Some(join),
         })
     }
@@ -330,6 +350,7 @@ impl Drop for Recorder {
 fn run(
     mut writer: LogWriter,
     rx: Receiver<Command>,
+    give_back: Sender<Occupancy>,
     policy: RecordPolicy,
     shared: Arc<Shared>,
 ) -> Result<RecorderReport, CouplerError> {
@@ -367,7 +388,12 @@ fn run(
                         let waited = GATE.wait_idle(MAX_DEFER);
                         shared.deferred_ns.fetch_add(waited.as_nanos() as u64, Ordering::Relaxed);
                     }
-                    handle(&mut writer, ring.as_mut(), rec, &mut report)
+                    let r = handle(&mut writer, ring.as_mut(), &rec, &mut report);
+                    if let Message::Occupancy(occ) = rec.message {
+                        // Full (nobody is taking them back): the message is dropped here.
+                        let _ = give_back.try_send(occ);
+                    }
+                    r
                 }
             }
         };
@@ -398,7 +424,7 @@ fn run(
 fn handle(
     writer: &mut LogWriter,
     ring: Option<&mut FlightRing>,
-    rec: Record,
+    rec: &Record,
     report: &mut RecorderReport,
 ) -> Result<(), CouplerError> {
     match ring {

@@ -135,7 +135,7 @@ impl SparseFractions {
 }
 
 /// Occupancy of every particle on the fluid grid, sent by the DEM side (DESIGN §3, step 4).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Occupancy {
     /// Coupling step whose end state this occupancy describes.
