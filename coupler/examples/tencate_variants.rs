@@ -3,12 +3,13 @@
 //! reaction").
 //!
 //! `cargo run --release -p coupler --example tencate_variants -- [KEY=VALUE...]` with
-//! `re=4.1|1.5` (4.1), `dh=` cells per diameter (6), `t=` end time in s (1.0),
-//! `ref=rigid|blended` (rigid), `reaction=0|1` (0), `handover=overwrite|source` (overwrite),
-//! `pressure=df|pcg` (df), `viscous=explicit|cn` (explicit), `dt_max=` s (5e-3), `shifts=1`
+//! `re=4.1|1.5` (4.1), `dh=` cells per diameter (6), `t=` end time in s (1.0), `y0=` release
+//! height of the centre in m (0.1275, the experiment's), `ref=rigid|blended` (rigid),
+//! `reaction=0|1` (0), `handover=overwrite|source` (overwrite), `pressure=df|pcg` (df), `viscous=explicit|cn` (explicit), `dt_max=` s (5e-3), `shifts=1`
 //! (also print, at each digitized gap, how far the simulated fall is ahead of the measured one,
-//! from the velocity history integrated from the release height). Prints the speed every 0.1 s
-//! of the history and the peak against the measured u_max.
+//! from the velocity history integrated from the release height), `csv=PATH` (write the whole
+//! history, `t_s,v_y_m_s` per step, to PATH). Prints the speed every 0.1 s of the history and
+//! the peak against the measured u_max.
 
 use coupler::exchange::{Handover, LoadReference};
 use coupler::verify::tencate::{RE1_5, RE4_1, Scheme, StepLimits, settle_with};
@@ -18,6 +19,8 @@ fn main() -> Result<(), String> {
     let (mut dh, mut t_end, mut dt_max) = (6.0, 1.0, 5e-3);
     let mut scheme = Scheme::default();
     let mut shifts = false;
+    let mut csv: Option<String> = None;
+    let mut y0: Option<f64> = None;
     for arg in std::env::args().skip(1) {
         let (k, v) = arg.split_once('=').ok_or(format!("{arg}: expected KEY=VALUE"))?;
         let num = || v.parse::<f64>().map_err(|e| format!("{k}={v}: {e}"));
@@ -27,7 +30,9 @@ fn main() -> Result<(), String> {
             ("dh", _) => dh = num()?,
             ("t", _) => t_end = num()?,
             ("dt_max", _) => dt_max = num()?,
+            ("y0", _) => y0 = Some(num()?),
             ("shifts", "1") => shifts = true,
+            ("csv", _) => csv = Some(v.to_string()),
             ("ref", "rigid") => scheme.load_reference = LoadReference::Rigid,
             ("ref", "blended") => scheme.load_reference = LoadReference::Blended,
             ("reaction", "0" | "1") => scheme.reaction = v == "1",
@@ -44,8 +49,15 @@ fn main() -> Result<(), String> {
             _ => return Err(format!("{arg}: unknown key or value (see the file header)")),
         }
     }
+    if let Some(y0) = y0 {
+        case.release_centre_m = y0;
+    }
     let s = settle_with(&case, dh, Some(t_end), dt_max, StepLimits::default(), scheme)
         .map_err(|e| e.to_string())?;
+    if let Some(path) = &csv {
+        let text: String = s.history.iter().map(|(t, v)| format!("{t},{v}\n")).collect();
+        std::fs::write(path, format!("t_s,v_y_m_s\n{text}")).map_err(|e| format!("{path}: {e}"))?;
+    }
     let mut next = 0.1;
     for &(t, v) in &s.history {
         if t >= next - 1e-12 {
@@ -61,7 +73,7 @@ fn main() -> Result<(), String> {
         } else {
             include_str!("../../reference/tencate2002/gap_over_D_Re4_1.csv")
         };
-        let (mut y, mut t_prev) = (0.1275, 0.0);
+        let (mut y, mut t_prev) = (case.release_centre_m, 0.0);
         let mut sim: Vec<(f64, f64)> = Vec::new();
         for &(t, v) in &s.history {
             y += v * (t - t_prev);
@@ -84,7 +96,7 @@ fn main() -> Result<(), String> {
     }
     println!(
         "{} D/Δ={dh} ref={} reaction={} handover={} steps={} wall={:.1}s peak={:.5} m/s \
-         error={:+.2} % rms={:.2} %",
+         error={:+.2} % rms={:.2} % rms_by_distance={:.2} % ({} points)",
         case.name,
         scheme.load_reference.name(),
         scheme.reaction,
@@ -93,7 +105,9 @@ fn main() -> Result<(), String> {
         s.wall_s,
         s.peak_m_s,
         100.0 * s.peak_error,
-        100.0 * s.rms_error
+        100.0 * s.rms_error,
+        100.0 * s.rms_by_distance,
+        s.points_by_distance
     );
     Ok(())
 }

@@ -35,6 +35,8 @@ pub struct TenCate {
     pub mu_f: f64,
     /// Measured peak settling speed, m/s.
     pub u_max: f64,
+    /// Height of the sphere's centre above the floor at release, m (127.5 mm: a gap of 8 D).
+    pub release_centre_m: f64,
     /// Digitized velocity (t_s, v_m_s) text.
     velocity_csv: &'static str,
     /// Digitized gap/D (t_s, gap) text.
@@ -47,6 +49,7 @@ pub const RE1_5: TenCate = TenCate {
     rho_f: 970.0,
     mu_f: 0.373,
     u_max: 0.035986,
+    release_centre_m: 0.1275,
     velocity_csv: include_str!("../../../reference/tencate2002/velocity_Re1_5.csv"),
     gap_csv: include_str!("../../../reference/tencate2002/gap_over_D_Re1_5.csv"),
 };
@@ -57,6 +60,7 @@ pub const RE4_1: TenCate = TenCate {
     rho_f: 965.0,
     mu_f: 0.212,
     u_max: 0.05718,
+    release_centre_m: 0.1275,
     velocity_csv: include_str!("../../../reference/tencate2002/velocity_Re4_1.csv"),
     gap_csv: include_str!("../../../reference/tencate2002/gap_over_D_Re4_1.csv"),
 };
@@ -99,6 +103,12 @@ pub struct Settling {
     pub rms_error: f64,
     /// Digitized points compared.
     pub points: usize,
+    /// RMS of (v_sim − v_exp) over u_max with both speeds taken as functions of the distance
+    /// to the floor, over the digitized points between one cell and [`BY_DISTANCE_MAX_D`]
+    /// diameters from it ([`by_distance`]; a diagnostic beside the issue's time-based RMS).
+    pub rms_by_distance: f64,
+    /// Digitized points compared by distance.
+    pub points_by_distance: usize,
     /// Coupling steps.
     pub steps: u64,
     /// Wall time, s.
@@ -203,7 +213,7 @@ pub fn settle_with(
             id: 0,
             radius_m: 0.5 * D,
             density_kg_m3: RHO_P,
-            position_m: [0.5 * ext[0], 0.1275, 0.5 * ext[2]],
+            position_m: [0.5 * ext[0], case.release_centre_m, 0.5 * ext[2]],
             velocity_m_s: [0.0; 3],
             omega_rad_s: [0.0; 3],
         }],
@@ -241,6 +251,9 @@ pub fn settle_with(
         }
     }
     let rms = if n > 0 { (sum / n as f64).sqrt() / case.u_max } else { f64::NAN };
+    let release_gap = (case.release_centre_m - 0.5 * D) / D;
+    let (rms_by_distance, points_by_distance) =
+        by_distance(&exp_v, &history, release_gap, h / D, case.u_max);
     Ok(Settling {
         d_over_h,
         cells,
@@ -248,10 +261,87 @@ pub fn settle_with(
         peak_error: (peak - case.u_max) / case.u_max,
         rms_error: rms,
         points: n,
+        rms_by_distance,
+        points_by_distance,
         steps: c.steps(),
         wall_s,
         history,
     })
+}
+
+/// The fall, in diameters, that the digitized velocity history implies: its integral from rest
+/// at t = 0 (trapezoids) to its last point.
+pub fn digitized_fall_d(case: &TenCate) -> f64 {
+    let v = parse(case.velocity_csv);
+    let mut prev = (0.0, 0.0);
+    let mut fall = 0.0;
+    for &(t, u) in &v {
+        fall += 0.5 * (t - prev.0) * (u.abs() + prev.1);
+        prev = (t, u.abs());
+    }
+    fall / D
+}
+
+/// The gap/D of the digitized gap curve at its first and last points.
+pub fn digitized_gap_range_d(case: &TenCate) -> (f64, f64) {
+    let g = parse(case.gap_csv);
+    (g.first().map_or(f64::NAN, |p| p.1), g.last().map_or(f64::NAN, |p| p.1))
+}
+
+/// Farthest distance to the floor, in diameters, compared by [`by_distance`].
+pub const BY_DISTANCE_MAX_D: f64 = 6.0;
+
+/// RMS over u_max of the speed difference at equal distance to the floor, and the points
+/// compared. The measured distance at a digitized point is the integral of the digitized
+/// speed from that point to the last one (the landing), so it comes from the velocity curve
+/// alone; the simulated one is the release gap minus the integrated fall. Points between
+/// `min_d` (one cell) and [`BY_DISTANCE_MAX_D`] are compared: this covers the end of the
+/// plateau and the whole wall approach, and leaves out the start, where the two curves'
+/// different total falls (see `digitized_fall_d`) would misalign the acceleration.
+fn by_distance(
+    exp_v: &[(f64, f64)],
+    history: &[(f64, f64)],
+    release_gap_d: f64,
+    min_d: f64,
+    u_max: f64,
+) -> (f64, usize) {
+    // Measured (distance, speed), from the landing backwards.
+    let mut exp = Vec::with_capacity(exp_v.len());
+    let mut dist = 0.0;
+    for k in (0..exp_v.len()).rev() {
+        if k + 1 < exp_v.len() {
+            let (a, b) = (exp_v[k], exp_v[k + 1]);
+            dist += 0.5 * (b.0 - a.0) * (a.1.abs() + b.1.abs()) / D;
+        }
+        exp.push((dist, exp_v[k].1.abs()));
+    }
+    // Simulated (gap, speed) per step, in time order.
+    let mut sim = Vec::with_capacity(history.len() + 1);
+    let (mut gap, mut prev) = (release_gap_d, (0.0, 0.0));
+    sim.push((gap, 0.0));
+    for &(t, v) in history {
+        gap += 0.5 * (t - prev.0) * (v + prev.1) / D;
+        prev = (t, v);
+        sim.push((gap, -v));
+    }
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for &(d, u) in &exp {
+        if d <= min_d || d > BY_DISTANCE_MAX_D {
+            continue;
+        }
+        // The first time the simulated sphere is as close to the floor.
+        if let Some(k) = sim.iter().position(|p| p.0 <= d)
+            && k > 0
+        {
+            let (a, b) = (sim[k - 1], sim[k]);
+            let w = if a.0 > b.0 { (a.0 - d) / (a.0 - b.0) } else { 1.0 };
+            let us = a.1 + w * (b.1 - a.1);
+            sum += (us - u) * (us - u);
+            n += 1;
+        }
+    }
+    (if n > 0 { (sum / n as f64).sqrt() / u_max } else { f64::NAN }, n)
 }
 
 fn checks(case: &TenCate, size: Size) -> Result<Vec<Check>, CouplerError> {
@@ -299,6 +389,27 @@ fn checks(case: &TenCate, size: Size) -> Result<Vec<Check>, CouplerError> {
             pass: s.rms_error <= rms_tol,
             wall_s: s.wall_s,
         });
+        if size == Size::Full {
+            // A diagnostic beside the issue's metric: the digitized velocity curve integrates
+            // to a longer fall than the 8 D release gap (`digitized_fall_d`), so a simulation
+            // that matches its speeds lands early; compared at equal distance to the floor,
+            // the landing time drops out.
+            out.push(Check {
+                case: case.name.into(),
+                metric: format!(
+                    "diagnostic, not the issue's metric: RMS velocity error over u_max at equal \
+                     distance to the floor (1 cell to {BY_DISTANCE_MAX_D} D), D/Δ = {r} ({} \
+                     digitized points)",
+                    s.points_by_distance
+                ),
+                value: s.rms_by_distance,
+                reference: 0.0,
+                tolerance: rms_tol,
+                unit: "1".into(),
+                pass: s.rms_by_distance <= rms_tol,
+                wall_s: 0.0,
+            });
+        }
     }
     Ok(out)
 }
@@ -311,4 +422,64 @@ pub fn run_re1_5(size: Size) -> Result<Vec<Check>, CouplerError> {
 /// Runs `tencate-re4.1`.
 pub fn run_re4_1(size: Size) -> Result<Vec<Check>, CouplerError> {
     checks(&RE4_1, size)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_digitized_velocity_curve_implies_a_longer_fall_than_the_gap_curve() {
+        // Both curves are of the same experiment (Ten Cate et al. 2002, Fig. 5). The gap
+        // curve falls 7.98 D (Re 4.1) and 8.06 D (Re 1.5), as an 8 D release gap allows;
+        // the velocity curve integrates to 8.34 D and 8.42 D, 4.5 % more, well beyond the
+        // 1 % digitization scatter the data's README states. A simulation released at 8 D
+        // that matches the measured speeds therefore lands early (0.34 D at 0.057 m/s is
+        // 0.09 s at Re 4.1).
+        for (case, fall, drop) in [(RE4_1, 8.341, 7.980), (RE1_5, 8.423, 8.063)] {
+            let f = digitized_fall_d(&case);
+            let (g0, g1) = digitized_gap_range_d(&case);
+            assert!((f - fall).abs() < 1e-3, "{}: fall {f}", case.name);
+            assert!((g0 - g1 - drop).abs() < 1e-3, "{}: drop {}", case.name, g0 - g1);
+            let excess = f / (g0 - g1) - 1.0;
+            assert!((0.04..0.05).contains(&excess), "{}: {excess}", case.name);
+        }
+    }
+
+    #[test]
+    fn comparing_by_distance_removes_a_landing_time_offset() {
+        // A "simulation" that follows the measured speeds exactly but starts 0.1 s late, from
+        // the release gap the velocity curve implies: at equal time it is far off the curve
+        // during the deceleration, at equal distance to the floor it is on it.
+        let exp = parse(RE4_1.velocity_csv);
+        let mut history = Vec::new();
+        let lag = 0.1;
+        let mut t = 0.0;
+        while t < 2.7 {
+            t += 1e-3;
+            let v = if t <= lag {
+                0.0
+            } else {
+                interp(&exp, t - lag).unwrap_or_else(|| {
+                    // Before the first digitized point: linear from rest.
+                    exp[0].1 * (t - lag) / exp[0].0
+                })
+            };
+            let v = if t - lag > exp[exp.len() - 1].0 { 0.0 } else { v };
+            history.push((t, v));
+        }
+        let fall = digitized_fall_d(&RE4_1);
+        let (by_d, n) = by_distance(&exp, &history, fall, 1.0 / 12.0, RE4_1.u_max);
+        assert!(n >= 15, "{n} points compared");
+        assert!(by_d < 0.01, "by distance {by_d}");
+        let in_time: f64 = exp
+            .iter()
+            .map(|&(te, ve)| {
+                let vs = interp(&history, te).unwrap_or(0.0);
+                (vs - ve) * (vs - ve)
+            })
+            .sum::<f64>()
+            / exp.len() as f64;
+        assert!(in_time.sqrt() / RE4_1.u_max > 0.1, "in time {}", in_time.sqrt() / RE4_1.u_max);
+    }
 }
