@@ -284,12 +284,12 @@ fn get_all_le<T: LeElement>(bytes: &[u8], out: &mut Vec<T>) {
         super::pool::give(std::mem::replace(out, super::pool::take(n)));
     }
     out.clear();
+    // One copy, no zero fill: straight from the bytes when they happen to be aligned for T.
     #[cfg(target_endian = "little")]
-    {
-        out.resize(n, T::zeroed());
-        bytemuck::cast_slice_mut::<T, u8>(out).copy_from_slice(bytes);
+    if let Ok(values) = bytemuck::try_cast_slice::<u8, T>(&bytes[..n * T::SIZE]) {
+        out.extend_from_slice(values);
+        return;
     }
-    #[cfg(not(target_endian = "little"))]
     out.extend(bytes.chunks_exact(T::SIZE).map(T::get_le));
 }
 

@@ -6,7 +6,7 @@
 //! carries every bit and thread and process runs are bitwise identical). The order of frames
 //! in a run is in `coupler/PROTOCOL.md`; [`frame_schema`] is the JSON Schema of a frame.
 
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read, Write};
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -330,10 +330,18 @@ pub fn read_frame(input: &mut impl BufRead, raw: &mut RawFrame) -> std::io::Resu
     let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
     if let Some(n) = blob_length(&raw.line).map_err(invalid)? {
         raw.binary = true;
-        raw.blob.resize(n, 0);
-        input
-            .read_exact(&mut raw.blob)
-            .map_err(|e| invalid(format!("the stream ended inside a {n}-byte blob ({e})")))?;
+        // Read straight into the spare capacity (no zero fill of the whole blob first).
+        raw.blob.reserve(n);
+        let got = input
+            .by_ref()
+            .take(n as u64)
+            .read_to_end(&mut raw.blob)
+            .map_err(|e| invalid(format!("reading a {n}-byte blob: {e}")))?;
+        if got != n {
+            return Err(invalid(format!(
+                "the stream ended inside a {n}-byte blob (after {got} bytes)"
+            )));
+        }
         if !read_line(input, &mut raw.line)? {
             return Err(invalid(format!("a {n}-byte blob with no frame line after it")));
         }
