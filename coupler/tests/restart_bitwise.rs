@@ -4,6 +4,7 @@
 //! straight through — in-process and with each side on its own thread. Expected: zero
 //! differing values (the state is deterministic; a checkpoint that missed any of it, e.g. the
 //! contact springs or the last contact forces of velocity Verlet, shows here as a difference).
+//! Also with the AB2 fluid integrator, whose previous right-hand side is part of the state.
 
 use coupler::backend::build::{build_dem, build_fluid, setup_from_scene};
 use coupler::backend::{DemBackend, FluidBackend};
@@ -69,9 +70,9 @@ type Sides = (Box<dyn FluidBackend>, Box<dyn DemBackend>);
 
 /// Fresh built-in sides for the scene (each on its own thread if `threads`), and its step
 /// options.
-fn sides(threads: bool) -> (Sides, coupler::driver::StepOptions) {
+fn sides(threads: bool, scene: &str) -> (Sides, coupler::driver::StepOptions) {
     let dir = std::env::temp_dir();
-    let loaded = coupler::scene::from_text(SCENE, coupler::scene::SceneOrigin::Text, &dir)
+    let loaded = coupler::scene::from_text(scene, coupler::scene::SceneOrigin::Text, &dir)
         .expect("scene is valid");
     let (setup, opts) =
         setup_from_scene(&loaded, &particles(), Handover::Overwrite).expect("setup");
@@ -117,8 +118,13 @@ fn checkpoint(c: &mut Coupling<Box<dyn FluidBackend>, Box<dyn DemBackend>>) -> C
     Checkpoint { header, fluid, dem }
 }
 
-fn check(threads: bool) {
-    let ((f, d), opts) = sides(threads);
+/// The scene with the AB2 fluid integrator.
+fn ab2_scene() -> String {
+    format!("{SCENE}[fluid]\nintegrator = \"ab2\"\n")
+}
+
+fn check(threads: bool, scene: &str) {
+    let ((f, d), opts) = sides(threads, scene);
     let mut straight = Coupling::start(f, d, opts, None).expect("starts");
     steps(&mut straight, 12);
     // Through the file format too: encode, decode.
@@ -128,10 +134,13 @@ fn check(threads: bool) {
         saved.dem.f64s.contains_key("contact_force_n"),
         "the bed must have contact state at the checkpoint"
     );
+    if scene.contains("ab2") {
+        assert!(saved.fluid.f64s.contains_key("ab2_rhs_x_m_s2"), "AB2 history is saved");
+    }
     steps(&mut straight, 12);
     let end_a = checkpoint(&mut straight);
 
-    let ((f, d), opts) = sides(threads);
+    let ((f, d), opts) = sides(threads, scene);
     let mut resumed = Coupling::resume(f, d, opts, None, saved).expect("resumes");
     assert_eq!(resumed.steps(), 12);
     steps(&mut resumed, 12);
@@ -155,10 +164,15 @@ fn check(threads: bool) {
 
 #[test]
 fn resumed_run_is_bitwise_the_straight_run_in_process() {
-    check(false);
+    check(false, SCENE);
 }
 
 #[test]
 fn resumed_run_is_bitwise_the_straight_run_on_threads() {
-    check(true);
+    check(true, SCENE);
+}
+
+#[test]
+fn resumed_run_is_bitwise_the_straight_run_with_ab2() {
+    check(false, &ab2_scene());
 }

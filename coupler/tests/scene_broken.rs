@@ -248,3 +248,16 @@ fn fixed_substeps_above_stable_limit() {
         &["coupling.substep_count", "stable limit", "at least"],
     );
 }
+
+#[test]
+fn ab2_with_a_courant_number_above_half() {
+    let text = BASE
+        .replace("[fluid]", "[fluid]\nintegrator = \"ab2\"")
+        .replace("[coupling]", "[coupling]\ncfl = 0.8");
+    expect_invalid("ab2-cfl", &text, &["coupling.cfl", "0.8", "ab2", "rk3"]);
+    let ok = BASE
+        .replace("[fluid]", "[fluid]\nintegrator = \"ab2\"")
+        .replace("[coupling]", "[coupling]\ncfl = 0.4");
+    let (code, _, stderr) = check(&scratch("ok-ab2.toml", &ok));
+    assert_eq!(code, 0, "ab2 at cfl 0.4 is valid: {stderr}");
+}

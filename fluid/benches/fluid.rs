@@ -1,5 +1,5 @@
-//! Fluid benchmark: ns per cell per pressure projection (RK3 step / 3) and the Poisson share,
-//! for sheet-flow and closed-box boundaries, constant and variable density, 1 and 2 threads;
+//! Fluid benchmark: ns per cell per pressure projection (RK3 step / 3; AB2 step / 1) and the
+//! Poisson share, for sheet-flow and closed-box boundaries, constant and variable density, 1 and 2 threads;
 //! plus a STREAM-like triad and the ratio of the measured cost to the bandwidth floor.
 //!
 //! Run: `cargo bench -p fluid` (64³, 128³, 256×128×256) or `FLUID_BENCH_QUICK=1 cargo bench -p
@@ -12,12 +12,14 @@
 //! Filters for quick comparisons: `FLUID_BENCH_SIZES=128x128x128,64x64x64`,
 //! `FLUID_BENCH_THREADS=2`, `FLUID_BENCH_CASES="sheet flow constant,closed box variable"`;
 //! `FLUID_BENCH_SGS=1` turns Smagorinsky (+ van Driest at a no-slip y wall) on;
+//! `FLUID_BENCH_INTEGRATOR=ab2` times AB2 steps (one projection each; the printed floor is the
+//! RK3 stage's, and an AB2 step moves the history's 48 bytes/cell on top of it);
 //! `FLUID_BENCH_HASH=1` prints an FNV-1a hash of the final state's bits per case (two builds
 //! with equal hashes produced bitwise identical results).
 
 use std::time::Instant;
 
-use fluid::{Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid};
+use fluid::{Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Integrator};
 use rayon::prelude::*;
 
 const FLOOR_BYTES_PER_CELL: f64 = 136.0;
@@ -83,7 +85,11 @@ fn bench(
         van_driest: bounds.low[1] == fluid::BoundaryKind::NoSlip,
         ..fluid::Smagorinsky::default()
     });
-    let params = FluidParams { threads, smagorinsky, ..FluidParams::default() };
+    let mut params = FluidParams { threads, smagorinsky, ..FluidParams::default() };
+    let integrator = integrator();
+    if integrator == Integrator::Ab2 {
+        (params.integrator, params.cfl, params.viscous_number) = (integrator, 0.3, 0.08);
+    }
     let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");
     let mut state = FluidState::at_rest(&grid, 1000.0);
     let l = grid.extent_m();
@@ -158,13 +164,23 @@ fn bench(
     } else {
         0.5 * (per_step[steps / 2 - 1] + per_step[steps / 2])
     };
-    let per_cell = |t: f64| t * 1e9 / (3.0 * grid.cells() as f64);
+    let projections = integrator.projections_per_step() as f64;
+    let per_cell = |t: f64| t * 1e9 / (projections * grid.cells() as f64);
     Result {
         ns_per_cell_projection: per_cell(median),
         mean_ns_per_cell_projection: per_cell(total / steps as f64),
-        cpu_ns_per_cell_projection: cpu * 1e9 / (steps as f64 * 3.0 * grid.cells() as f64),
+        cpu_ns_per_cell_projection: cpu * 1e9 / (steps as f64 * projections * grid.cells() as f64),
         poisson_share: poisson / total,
         shares,
+    }
+}
+
+/// The integrator benchmarked: RK3, or AB2 with `FLUID_BENCH_INTEGRATOR=ab2` (cfl 0.3,
+/// viscous number 0.08; one projection per step instead of three).
+fn integrator() -> Integrator {
+    match std::env::var("FLUID_BENCH_INTEGRATOR").as_deref() {
+        Ok("ab2") => Integrator::Ab2,
+        _ => Integrator::Rk3,
     }
 }
 
@@ -196,7 +212,8 @@ fn main() {
     let triad_n = if quick { 1 << 24 } else { 1 << 26 };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
-        "machine: {cores} hardware threads; fluid benchmark (RK3, explicit viscosity, Dodd-Ferrante for variable density)"
+        "machine: {cores} hardware threads; fluid benchmark ({}, explicit viscosity, Dodd-Ferrante for variable density)",
+        integrator().name().to_uppercase()
     );
     let bw: Vec<f64> = [1, 2].iter().map(|&t| triad_gb_s(t, triad_n)).collect();
     println!(

@@ -47,8 +47,10 @@
 //! # Deviations from the requested API
 //! - Viscosity is given as `kinematic_viscosity_m2_s` of the pure fluid; μ = ρν is applied to
 //!   the mixture (the viscous term at a face is μ∇²u/ρ̄_face).
-//! - `FluidState` also carries `pressure_prev_pa` (for the Dodd–Ferrante extrapolation).
-//! - The integrator choice is RK3 or forward Euler (no AB2).
+//! - `FluidState` also carries `pressure_prev_pa` (for the Dodd–Ferrante extrapolation) and,
+//!   with AB2, the previous step's right-hand side and convective term (`ab2`).
+//! - The integrator choice is RK3, AB2 (variable step; one projection per step) or forward
+//!   Euler (for coupling-scheme checks).
 //! - `FluidParams::threads` chooses the solver's own rayon pool size (results do not depend
 //!   on it).
 
@@ -72,4 +74,4 @@ pub use params::{
     FluidParams, Integrator, Oscillatory, PressureSolver, Smagorinsky, ViscousTreatment,
 };
 pub use solver::FluidSolver;
-pub use state::{FaceField, FluidState, ForceField};
+pub use state::{Ab2History, FaceField, FluidState, ForceField};

@@ -46,6 +46,32 @@ pub enum Integrator {
     /// convection without viscosity: for coupling-scheme checks (with it, overwriting the
     /// velocity by eq. 7 and adding eq. 8 as a source are the same thing), not production.
     Euler,
+    /// Second-order Adams–Bashforth with variable Δt, one pressure projection per step:
+    /// u* = uⁿ + Δt(β₀Hⁿ + β₁Hⁿ⁻¹), β₀ = 1 + r/2, β₁ = −r/2, r = Δtₙ/Δtₙ₋₁ (the first step,
+    /// with no history, is forward Euler). With central convection it is weakly unstable
+    /// unless viscosity damps the flow, so it needs `cfl ≤ 0.5` (0.2–0.3 for nearly inviscid
+    /// flow) and `viscous_number ≤ 1/12` (the explicit diffusion). With
+    /// [`ViscousTreatment::CrankNicolson`] it is the classic CN–AB2 scheme.
+    Ab2,
+}
+
+impl Integrator {
+    /// The scheme's name as scenes and benchmarks write it (`rk3`, `euler`, `ab2`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Rk3 => "rk3",
+            Integrator::Euler => "euler",
+            Integrator::Ab2 => "ab2",
+        }
+    }
+
+    /// Pressure projections per step (3 for RK3, 1 otherwise).
+    pub fn projections_per_step(self) -> usize {
+        match self {
+            Integrator::Rk3 => 3,
+            Integrator::Euler | Integrator::Ab2 => 1,
+        }
+    }
 }
 
 /// Treatment of the molecular viscous term (the SGS stress is always explicit).
@@ -201,6 +227,27 @@ impl FluidParams {
                 "(0, 0.2]",
                 "explicit diffusion in 3-D: RK3 stable to 0.209, Euler to 0.167",
             ));
+        }
+        if self.integrator == Integrator::Ab2 {
+            if self.cfl > 0.5 {
+                return Err(bad(
+                    "cfl",
+                    self.cfl,
+                    "(0, 0.5] with integrator Ab2",
+                    "AB2 with central convection is only damped by viscosity: set cfl ≤ 0.5 \
+                     (0.2–0.3 for nearly inviscid flow), or use Rk3",
+                ));
+            }
+            if self.viscous_number > 1.0 / 12.0 {
+                return Err(bad(
+                    "viscous_number",
+                    self.viscous_number,
+                    "(0, 1/12] with integrator Ab2",
+                    "explicit diffusion (the molecular term, or with Crank–Nicolson the SGS \
+                     part) with AB2 in 3-D is stable to 1/12 ≈ 0.083: set viscous_number ≤ \
+                     0.08, or use Rk3",
+                ));
+            }
         }
         if self.dt_max_s.is_nan() || self.dt_max_s <= 0.0 {
             return Err(bad("dt_max_s", self.dt_max_s, "> 0 (may be +inf)", "step cap"));

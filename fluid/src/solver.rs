@@ -1,7 +1,8 @@
 //! The fractional-step solver: owns only scratch; advances a caller-owned [`FluidState`].
 //!
 //! One step (`FluidSolver::step`) is, per Runge–Kutta stage s (Wray's low-storage RK3, or one
-//! forward-Euler stage):
+//! forward-Euler stage; AB2 is one stage with γ = β₀, ζ = β₁ and H_{s−1} the previous step's
+//! H, kept in `FluidState::ab2`):
 //! 1. fill the ghost layers of u;
 //! 2. SGS (if enabled): eddy viscosity ν_t and the SGS stress divergence;
 //! 3. momentum right-hand side H_s = −C(u) + μ∇²u/ρ̄ + (ρ̄−ρ)g/ρ̄ + ρUΩcos(Ωt_s)/ρ̄ + F/ρ̄
@@ -12,8 +13,9 @@
 //!
 //! and after the stages: diagnostics and the fluid acceleration
 //! Dũ/Dt = (ũⁿ⁺¹ − ũⁿ)/Δt + Σ_s w_s C(u⁽ˢ⁾), the RK-weighted convective term (w = ¼, 0, ¾ for
-//! RK3; 1 for Euler) — exactly the sum of the non-convective right-hand-side terms the
-//! integrator applied (pressure gradient, viscous, buoyancy, forcing, F/ρ̄).
+//! RK3; 1 for Euler; β₀C(uⁿ) + β₁C(uⁿ⁻¹) for AB2) — exactly the sum of the non-convective
+//! right-hand-side terms the integrator applied (pressure gradient, viscous, buoyancy,
+//! forcing, F/ρ̄).
 
 use std::time::Instant;
 
@@ -24,7 +26,7 @@ use crate::grid::{Boundaries, Grid};
 use crate::momentum::{self, RhsTerms};
 use crate::params::{FluidParams, Integrator, PressureSolver, ViscousTreatment};
 use crate::poisson::PoissonSolver;
-use crate::state::{FaceField, FluidState, ForceField};
+use crate::state::{Ab2History, FaceField, FluidState, ForceField};
 use crate::viscous::ImplicitViscosity;
 use crate::{FluidError, bc, ops, sgs};
 
@@ -35,6 +37,21 @@ const RK3: [(f64, f64, f64, f64); 3] = [
     (3.0 / 4.0, -5.0 / 12.0, 2.0 / 3.0, 0.75),
 ];
 const EULER: [(f64, f64, f64, f64); 1] = [(1.0, 0.0, 0.0, 1.0)];
+
+/// Time-integration coefficients of one momentum stage.
+#[derive(Clone, Copy)]
+struct Coefficients {
+    /// Time at which the forcing is evaluated, s.
+    t: f64,
+    /// Weight of this stage's convective term in Dũ/Dt.
+    conv_w: f64,
+    /// Weight γ of this stage's H.
+    gamma: f64,
+    /// Weight ζ of the previous H.
+    zeta: f64,
+    /// Step size, s.
+    dt: f64,
+}
 
 /// Density summary of the current step.
 #[derive(Clone, Copy)]
@@ -217,10 +234,13 @@ impl FluidSolver {
         let mut diag = StepDiagnostics::default();
         let density = self.check_inputs(state, Some(force), dt_s)?;
         diag.variable_density = density.variable;
+        if self.params.integrator == Integrator::Ab2 {
+            return self.step_ab2(state, force, dt_s, density, diag, tm, t0);
+        }
         self.begin_acceleration(state, dt_s);
         let stages: &[(f64, f64, f64, f64)] = match self.params.integrator {
             Integrator::Rk3 => &RK3,
-            Integrator::Euler => &EULER,
+            Integrator::Euler | Integrator::Ab2 => &EULER,
         };
         for &(gamma, zeta, c, conv_w) in stages {
             let t = Instant::now();
@@ -230,7 +250,8 @@ impl FluidSolver {
             }
             tm.sgs_s += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            self.momentum_predictor(state, force, state.t_s + c * dt_s, conv_w, gamma, zeta, dt_s);
+            let coef = Coefficients { t: state.t_s + c * dt_s, conv_w, gamma, zeta, dt: dt_s };
+            self.momentum_predictor(state, force, coef, false);
             tm.momentum_s += t.elapsed().as_secs_f64();
             let t = Instant::now();
             self.project_stage(state, (gamma + zeta) * dt_s, density, &mut diag, &mut tm)?;
@@ -239,7 +260,59 @@ impl FluidSolver {
         }
         state.t_s += dt_s;
         let t = Instant::now();
-        self.finish(state, dt_s, &mut diag, true)?;
+        self.finish(state, dt_s, &mut diag, Some(0.0))?;
+        tm.diagnostics_s = t.elapsed().as_secs_f64();
+        tm.total_s = t0.elapsed().as_secs_f64();
+        diag.timings = tm;
+        Ok(diag)
+    }
+
+    /// One AB2 step: the same stages as one Runge–Kutta stage, with the previous step's H and
+    /// convective term from `state.ab2` (the first step, with no history, is forward Euler).
+    #[allow(clippy::too_many_arguments)]
+    fn step_ab2(
+        &mut self,
+        state: &mut FluidState,
+        force: &ForceField,
+        dt_s: f64,
+        density: Density,
+        mut diag: StepDiagnostics,
+        mut tm: StageTimings,
+        t0: Instant,
+    ) -> Result<StepDiagnostics, FluidError> {
+        let hist = state.ab2.get_or_insert_with(|| Ab2History {
+            rhs_m_s2: FaceField::zeros(&self.grid),
+            convection_m_s2: FaceField::zeros(&self.grid),
+            dt_s: 0.0,
+        });
+        let (beta0, beta1) = if hist.dt_s > 0.0 {
+            let r = dt_s / hist.dt_s;
+            (1.0 + 0.5 * r, -0.5 * r)
+        } else {
+            (1.0, 0.0)
+        };
+        // Dũ/Dt starts as −uⁿ/Δt + β₁C(uⁿ⁻¹); the history's convection then collects C(uⁿ).
+        self.begin_acceleration_ab2(state, dt_s, beta1);
+        let t = Instant::now();
+        self.fill_velocity_ghosts(state);
+        if self.params.smagorinsky.is_some() {
+            self.subgrid_viscosity(state);
+        }
+        tm.sgs_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let coef = Coefficients { t: state.t_s, conv_w: 1.0, gamma: beta0, zeta: beta1, dt: dt_s };
+        self.momentum_predictor(state, force, coef, true);
+        tm.momentum_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        self.project_stage(state, (beta0 + beta1) * dt_s, density, &mut diag, &mut tm)?;
+        tm.pressure_s += t.elapsed().as_secs_f64();
+        if let Some(hist) = state.ab2.as_mut() {
+            std::mem::swap(&mut self.h, &mut hist.rhs_m_s2);
+            hist.dt_s = dt_s;
+        }
+        state.t_s += dt_s;
+        let t = Instant::now();
+        self.finish(state, dt_s, &mut diag, Some(beta0))?;
         tm.diagnostics_s = t.elapsed().as_secs_f64();
         tm.total_s = t0.elapsed().as_secs_f64();
         diag.timings = tm;
@@ -272,7 +345,7 @@ impl FluidSolver {
         let t = Instant::now();
         self.project_stage(state, dt_s, density, &mut diag, &mut tm)?;
         tm.pressure_s = t.elapsed().as_secs_f64();
-        self.finish(state, dt_s, &mut diag, false)?;
+        self.finish(state, dt_s, &mut diag, None)?;
         diag.t_s = state.t_s;
         tm.total_s = t0.elapsed().as_secs_f64();
         diag.timings = tm;
@@ -398,6 +471,21 @@ impl FluidSolver {
         }
     }
 
+    /// Dũ/Dt = −uⁿ/Δt + β₁C(uⁿ⁻¹), and the history's convective term cleared for C(uⁿ).
+    fn begin_acceleration_ab2(&mut self, state: &mut FluidState, dt: f64, beta1: f64) {
+        let Some(hist) = state.ab2.as_mut() else { return };
+        for c in 0..3 {
+            self.accel.c[c]
+                .par_iter_mut()
+                .zip(hist.convection_m_s2.c[c].par_iter_mut())
+                .zip(state.velocity_m_s.c[c].par_iter())
+                .for_each(|((a, cv), u)| {
+                    *a = -u / dt + beta1 * *cv;
+                    *cv = 0.0;
+                });
+        }
+    }
+
     fn fill_velocity_ghosts(&self, state: &mut FluidState) {
         for c in 0..3 {
             bc::fill_velocity(&self.grid, &self.bounds, c, &mut state.velocity_m_s.c[c]);
@@ -431,12 +519,10 @@ impl FluidSolver {
         &mut self,
         state: &mut FluidState,
         force: &ForceField,
-        t: f64,
-        conv_w: f64,
-        gamma: f64,
-        zeta: f64,
-        dt: f64,
+        coef: Coefficients,
+        ab2: bool,
     ) {
+        let Coefficients { t, conv_w, gamma, zeta, dt } = coef;
         let p = &self.params;
         let osc = p.oscillatory.map_or(0.0, |o| {
             let omega = 2.0 * std::f64::consts::PI / o.period_s;
@@ -453,7 +539,13 @@ impl FluidSolver {
         let cn = 0.5 * (gamma + zeta) * dt * p.kinematic_viscosity_m2_s;
         let (a, b) = (dt * gamma, dt * zeta);
         let explicit = self.implicit.is_none() || cn <= 0.0;
-        let predictor = explicit.then_some((a, b, &self.h_prev, &mut self.vel_next));
+        // AB2: H_prev is the previous step's H, and the convective term goes (weight 1) into
+        // the history, which `finish` adds to Dũ/Dt with weight β₀.
+        let (h_prev, accel) = match state.ab2.as_mut() {
+            Some(hist) if ab2 => (&hist.rhs_m_s2, &mut hist.convection_m_s2),
+            _ => (&self.h_prev, &mut self.accel),
+        };
+        let predictor = explicit.then_some((a, b, h_prev, &mut self.vel_next));
         momentum::rhs_fused(
             &self.grid,
             &self.bounds,
@@ -462,7 +554,7 @@ impl FluidSolver {
             force,
             terms,
             &mut self.h,
-            &mut self.accel,
+            accel,
             conv_w,
             momentum::Fused { nu_t, predictor },
         );
@@ -474,7 +566,7 @@ impl FluidSolver {
                 &self.bounds,
                 &mut state.velocity_m_s,
                 &self.h,
-                &self.h_prev,
+                h_prev,
                 a,
                 b,
                 cn,
@@ -632,7 +724,7 @@ impl FluidSolver {
         state: &mut FluidState,
         dt: f64,
         diag: &mut StepDiagnostics,
-        acceleration: bool,
+        acceleration: Option<f64>,
     ) -> Result<(), FluidError> {
         self.fill_velocity_ghosts(state);
         let g = self.grid;
@@ -640,6 +732,8 @@ impl FluidSolver {
         let vel = &state.velocity_m_s;
         let rho = &state.density_kg_m3;
         let p = &state.pressure_pa;
+        // AB2: β₀C(uⁿ) joins Dũ/Dt here (`acceleration` carries β₀; 0 for Runge–Kutta).
+        let conv = state.ab2.as_ref().map(|h| &h.convection_m_s2);
         let vol = g.dx_m.powi(3);
         let inv_dx = 1.0 / g.dx_m;
         // One pass per plane: [max |div|, max |u|, KE, first bad padded index or −1] and
@@ -656,13 +750,25 @@ impl FluidSolver {
             .zip(accel)
             .enumerate()
             .for_each(|(kp, ((out, comp), ((a0, a1), a2)))| {
-                if acceleration {
-                    for (c, a) in [a0, a1, a2].into_iter().enumerate() {
-                        let u = &vel.c[c][kp * s[2]..][..a.len()];
-                        for (a, u) in a.iter_mut().zip(u) {
-                            *a += u / dt;
+                match (acceleration, conv) {
+                    (Some(w), Some(cv)) if w != 0.0 => {
+                        for (c, a) in [a0, a1, a2].into_iter().enumerate() {
+                            let u = &vel.c[c][kp * s[2]..][..a.len()];
+                            let cv = &cv.c[c][kp * s[2]..][..a.len()];
+                            for ((a, u), cv) in a.iter_mut().zip(u).zip(cv) {
+                                *a += u / dt + w * cv;
+                            }
                         }
                     }
+                    (Some(_), _) => {
+                        for (c, a) in [a0, a1, a2].into_iter().enumerate() {
+                            let u = &vel.c[c][kp * s[2]..][..a.len()];
+                            for (a, u) in a.iter_mut().zip(u) {
+                                *a += u / dt;
+                            }
+                        }
+                    }
+                    (None, _) => {}
                 }
                 *out = [0.0, 0.0, 0.0, -1.0];
                 *comp = [0.0, 0.0, 0.0, f64::INFINITY];

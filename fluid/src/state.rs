@@ -41,6 +41,22 @@ pub struct FluidState {
     pub density_kg_m3: Vec<f64>,
     /// Time, s.
     pub t_s: f64,
+    /// The Adams–Bashforth history ([`crate::Integrator::Ab2`] only): `None` for RK3 and
+    /// Euler, and before the first AB2 step (which is a forward-Euler step and allocates it).
+    pub ab2: Option<Ab2History>,
+}
+
+/// What an AB2 step needs of the previous one: its right-hand side, its convective term
+/// (for the fluid acceleration Dũ/Dt) and its step size. Part of the state, so that a
+/// checkpointed run resumes bit for bit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ab2History {
+    /// Momentum right-hand side Hⁿ⁻¹ of the previous step, m/s².
+    pub rhs_m_s2: FaceField,
+    /// Convective term C(uⁿ⁻¹) of the previous step, m/s².
+    pub convection_m_s2: FaceField,
+    /// Size of the previous step, s.
+    pub dt_s: f64,
 }
 
 impl FluidState {
@@ -53,6 +69,7 @@ impl FluidState {
             pressure_prev_pa: vec![0.0; n],
             density_kg_m3: vec![density_kg_m3; n],
             t_s: 0.0,
+            ab2: None,
         }
     }
 }

@@ -174,6 +174,10 @@ pub fn setup_from_scene(
         dt_max_s: s.coupling.dt_max_s,
         ..FluidParams::default()
     };
+    if s.fluid.integrator == crate::scene::types::FluidIntegrator::Ab2 {
+        // AB2's explicit diffusion is stable to 1/12 (fluid::Integrator::Ab2).
+        (fp.integrator, fp.viscous_number) = (fluid::Integrator::Ab2, 0.08);
+    }
     if s.physics.turbulence {
         fp.smagorinsky = Some(Smagorinsky {
             cs: s.fluid.les.smagorinsky_cs,

@@ -475,6 +475,14 @@ impl FluidBackend for FluidAdapter {
         s.put_f64s("v_prev_m_s", self.v_prev.clone());
         s.put_scalar("t_s", st.t_s);
         s.put_scalar("last_dt_s", self.last_dt_s);
+        if let Some(h) = &st.ab2 {
+            // The AB2 history, so that a resumed run takes the same next step.
+            for (a, name) in ["x", "y", "z"].iter().enumerate() {
+                s.put_f64s(&format!("ab2_rhs_{name}_m_s2"), h.rhs_m_s2.c[a].clone());
+                s.put_f64s(&format!("ab2_convection_{name}_m_s2"), h.convection_m_s2.c[a].clone());
+            }
+            s.put_scalar("ab2_dt_s", h.dt_s);
+        }
         Ok(Some(s))
     }
 
@@ -496,6 +504,22 @@ impl FluidBackend for FluidAdapter {
         }
         self.state.t_s = s.scalar(side, "t_s")?;
         self.last_dt_s = s.scalar(side, "last_dt_s")?;
+        self.state.ab2 = if s.scalars.contains_key("ab2_dt_s") {
+            let n = self.state.velocity_m_s.c[0].len();
+            let mut h = fluid::Ab2History {
+                rhs_m_s2: fluid::FaceField { c: [Vec::new(), Vec::new(), Vec::new()] },
+                convection_m_s2: fluid::FaceField { c: [Vec::new(), Vec::new(), Vec::new()] },
+                dt_s: s.scalar(side, "ab2_dt_s")?,
+            };
+            for (a, name) in ["x", "y", "z"].iter().enumerate() {
+                h.rhs_m_s2.c[a] = s.take_f64s(side, &format!("ab2_rhs_{name}_m_s2"), n)?;
+                h.convection_m_s2.c[a] =
+                    s.take_f64s(side, &format!("ab2_convection_{name}_m_s2"), n)?;
+            }
+            Some(h)
+        } else {
+            None
+        };
         let f = &self.force.c;
         self.exchange.restore_force_support([&f[0], &f[1], &f[2]]);
         Ok(())

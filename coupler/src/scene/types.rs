@@ -184,12 +184,32 @@ pub struct Fluid {
     pub viscosity_pa_s: f64,
     /// Smagorinsky model constants, used when `physics.turbulence = true`.
     pub les: Les,
+    /// Time integrator of the fluid: "rk3" (three pressure projections per step) or "ab2"
+    /// (Adams–Bashforth, one projection per step; weakly unstable without viscous damping, so
+    /// it needs `coupling.cfl ≤ 0.5`, and its explicit diffusion limit is 0.08 instead of
+    /// RK3's 0.15). Default: "rk3".
+    pub integrator: FluidIntegrator,
 }
 
 impl Default for Fluid {
     fn default() -> Self {
-        Self { density_kg_m3: 1000.0, viscosity_pa_s: 1.0e-3, les: Les::default() }
+        Self {
+            density_kg_m3: 1000.0,
+            viscosity_pa_s: 1.0e-3,
+            les: Les::default(),
+            integrator: FluidIntegrator::Rk3,
+        }
     }
+}
+
+/// Time integrator of the fluid's momentum equation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FluidIntegrator {
+    /// Wray's low-storage third-order Runge–Kutta.
+    Rk3,
+    /// Second-order Adams–Bashforth with variable step.
+    Ab2,
 }
 
 /// Smagorinsky SGS model: ν_t = (C_s Δ D)² |S̃|, D the van Driest damping (1 when off).

@@ -334,6 +334,18 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
              sized from the velocity at its start and the flow (and the particles blended into \
              it by eq. 7) can speed up within it",
         );
+        if s.fluid.integrator == crate::scene::types::FluidIntegrator::Ab2 {
+            c.within(
+                "coupling.cfl",
+                cp.cfl,
+                0.0,
+                0.5,
+                true,
+                "with fluid.integrator = \"ab2\": Adams–Bashforth with central convection is \
+                 only damped by viscosity, so keep cfl ≤ 0.5 (0.2–0.3 for nearly inviscid \
+                 flow), or use \"rk3\"",
+            );
+        }
         let a = c.positive("coupling.dt_min_s", cp.dt_min_s, "the smallest allowed step");
         let bb = c.positive("coupling.dt_max_s", cp.dt_max_s, "the largest allowed step");
         if a && bb && cp.dt_min_s > cp.dt_max_s {

@@ -5,12 +5,14 @@
 //! convective term is balanced by the pressure p = ρU²(cos 2x + cos 2y)/4·e^{−4νt}).
 //! Run to t = 1 with Δt from the stability limits (Δt ∝ Δ, RK3 time error O(Δt³) is below the
 //! O(Δ²) space error); the order between successive grids must be ≥ 1.9. Also checks that the
-//! discrete kinetic energy decays (never grows) and the divergence stays at round-off.
+//! discrete kinetic energy decays (never grows) and the divergence stays at round-off. The same
+//! checks run with the AB2 integrator (cfl 0.3, viscous number 0.08: its time error O(Δt²)
+//! is of the order of the space error, so the observed order is again that of the scheme).
 
 use std::f64::consts::PI;
 use std::time::Instant;
 
-use fluid::{Axis, Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid};
+use fluid::{Axis, Boundaries, FaceField, FluidParams, FluidSolver, FluidState, Grid, Integrator};
 
 use super::{Check, Size};
 use crate::CouplerError;
@@ -37,14 +39,19 @@ struct Run {
     monotone: bool,
 }
 
-fn run_one(n: usize) -> Result<Run, CouplerError> {
+fn run_one(n: usize, integrator: Integrator) -> Result<Run, CouplerError> {
     let grid = Grid::new([n; 3], 2.0 * PI / n as f64, [0.0; 3])?;
-    let params = FluidParams {
+    let mut params = FluidParams {
         density_kg_m3: 1.0,
         kinematic_viscosity_m2_s: NU,
         gravity_m_s2: [0.0; 3],
+        integrator,
         ..FluidParams::default()
     };
+    if integrator == Integrator::Ab2 {
+        params.cfl = 0.3;
+        params.viscous_number = 0.08;
+    }
     let mut solver = FluidSolver::new(grid, Boundaries::periodic(), params)?;
     let mut state = FluidState::at_rest(&grid, 1.0);
     state.velocity_m_s.set_from(&grid, |a, x| exact(a, x, 0.0));
@@ -82,14 +89,27 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         Size::Full => [16, 32, 64],
     };
     let mut checks = Vec::new();
+    for integrator in [Integrator::Rk3, Integrator::Ab2] {
+        checks.extend(run_integrator(&sizes, integrator)?);
+    }
+    Ok(checks)
+}
+
+fn run_integrator(sizes: &[usize], integrator: Integrator) -> Result<Vec<Check>, CouplerError> {
+    // RK3's metrics keep their names; AB2's carry the integrator.
+    let tag = match integrator {
+        Integrator::Rk3 => String::new(),
+        other => format!(" ({})", other.name()),
+    };
+    let mut checks = Vec::new();
     let mut runs = Vec::new();
-    for &n in &sizes {
+    for &n in sizes {
         let t = Instant::now();
-        let r = run_one(n)?;
+        let r = run_one(n, integrator)?;
         let wall = t.elapsed().as_secs_f64();
         checks.push(Check {
             case: CASE.into(),
-            metric: format!("relative L2 velocity error at t = 1, {n}^3 (reported)"),
+            metric: format!("relative L2 velocity error at t = 1, {n}^3 (reported){tag}"),
             value: r.error,
             reference: 0.0,
             tolerance: 0.05,
@@ -99,7 +119,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         });
         checks.push(Check {
             case: CASE.into(),
-            metric: format!("max relative divergence |div u|·Δ/max|u|, {n}^3"),
+            metric: format!("max relative divergence |div u|·Δ/max|u|, {n}^3{tag}"),
             value: r.max_div_rel,
             reference: 0.0,
             tolerance: 1e-10,
@@ -109,7 +129,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         });
         checks.push(Check {
             case: CASE.into(),
-            metric: format!("kinetic energy never increases, {n}^3 (1 = true)"),
+            metric: format!("kinetic energy never increases, {n}^3 (1 = true){tag}"),
             value: if r.monotone { 1.0 } else { 0.0 },
             reference: 1.0,
             tolerance: 0.0,
@@ -124,7 +144,7 @@ pub fn run(size: Size) -> Result<Vec<Check>, CouplerError> {
         checks.push(Check {
             case: CASE.into(),
             metric: format!(
-                "observed order of the L2 error, {}^3 -> {}^3 (>= 1.9)",
+                "observed order of the L2 error, {}^3 -> {}^3 (>= 1.9){tag}",
                 w[0].0, w[1].0
             ),
             value: order,
