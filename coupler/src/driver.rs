@@ -53,7 +53,8 @@ pub struct StepRecord {
     pub loads: HydroLoads,
     /// Particle state at the end of the step (DEM → fluid).
     pub kinematics: ParticleKinematics,
-    /// Occupancy at the end of the step (DEM → fluid).
+    /// Occupancy at the end of the step (DEM → fluid). Empty once the step has been recorded:
+    /// recording moves it into the log's recorder (which hands the lists back for reuse).
     pub occupancy: Occupancy,
     /// Fluid diagnostics.
     pub fluid: FluidDiagnostics,

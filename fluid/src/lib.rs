@@ -23,17 +23,18 @@
 //!   (u on the low-x face of cell (i,j,k), etc.). The coupler writes ρ̄ (cell centres) and F
 //!   (faces) before a step and may overwrite interior face velocities after it (eq. 7); the
 //!   solver refills all ghosts itself.
-//! - Per step: [`FluidSolver::step`] (RK3: three projections; Euler: one). The pressure solve
+//! - Per step: [`FluidSolver::step`] (RK3: three projections; AB2 and Euler: one). The pressure solve
 //!   is one direct FFT/DCT/tridiagonal solve when ρ̄ is uniform, else Dodd–Ferrante (one
 //!   direct solve) or PCG preconditioned by the direct solver ([`PressureSolver`]).
 //!   [`FluidSolver::project`] projects a field without advancing time.
 //! - Fluid acceleration: [`FluidSolver::acceleration`] = (ũⁿ⁺¹ − ũⁿ)/Δt + Σ_s w_s C(u⁽ˢ⁾), the
-//!   convective term weighted as the RK3 scheme applied it (¼, 0, ¾), which equals the sum of
+//!   convective term weighted as the scheme applied it (RK3: ¼, 0, ¾; AB2: β₀ on C(uⁿ) and
+//!   β₁ on C(uⁿ⁻¹)), which equals the sum of
 //!   all non-convective right-hand-side terms the integrator applied (−∇p/ρ̄, viscous,
 //!   buoyancy, forcing, F/ρ̄). Computed from ũⁿ⁺¹ BEFORE the coupler overwrites it (the
 //!   coupler's `hydro_loads` subtracts F/ρ̄_face itself where it needs the acceleration
 //!   without the external force).
-//! - Viscosity: explicit (Δt ≤ viscous_number·Δ²/ν) or Crank–Nicolson per RK stage
+//! - Viscosity: explicit (Δt ≤ viscous_number·Δ²/ν) or Crank–Nicolson per RK (or AB2) stage
 //!   ([`ViscousTreatment::CrankNicolson`], [`viscous`]): three Helmholtz solves per stage with
 //!   the same transforms as the pressure (DST/DCT variants per velocity component), removing
 //!   the molecular limit; SGS stays explicit.

@@ -37,6 +37,8 @@ const RK3: [(f64, f64, f64, f64); 3] = [
     (3.0 / 4.0, -5.0 / 12.0, 2.0 / 3.0, 0.75),
 ];
 const EULER: [(f64, f64, f64, f64); 1] = [(1.0, 0.0, 0.0, 1.0)];
+/// Largest ratio of successive AB2 steps that [`FluidSolver::stable_dt`] proposes.
+const AB2_MAX_GROWTH: f64 = 1.05;
 
 /// Time-integration coefficients of one momentum stage.
 #[derive(Clone, Copy)]
@@ -209,7 +211,16 @@ impl FluidSolver {
         let dx = self.grid.dx_m;
         let dt_c = if speed > 0.0 { self.params.cfl * dx / speed } else { f64::INFINITY };
         let dt_v = if nu > 0.0 { self.params.viscous_number * dx * dx / nu } else { f64::INFINITY };
-        dt_c.min(dt_v).min(self.params.dt_max_s)
+        let dt = dt_c.min(dt_v).min(self.params.dt_max_s);
+        match &state.ab2 {
+            // Variable-step AB2 is stable for explicit diffusion only to ν Δt/Δ² ≤ 1/(6(1 + r)),
+            // r = Δtₙ/Δtₙ₋₁: growing the step by at most 5 % keeps the viscous number 0.08
+            // below it (1/12.3).
+            Some(h) if self.params.integrator == Integrator::Ab2 && h.dt_s > 0.0 => {
+                dt.min(AB2_MAX_GROWTH * h.dt_s)
+            }
+            _ => dt,
+        }
     }
 
     /// Advances `state` by `dt_s` with the body force `force` (N/m³ at the faces).
@@ -269,6 +280,8 @@ impl FluidSolver {
 
     /// One AB2 step: the same stages as one Runge–Kutta stage, with the previous step's H and
     /// convective term from `state.ab2` (the first step, with no history, is forward Euler).
+    /// A step that fails in the projection leaves the history half-updated (and the velocity
+    /// unusable): restore the state from a copy before retrying.
     #[allow(clippy::too_many_arguments)]
     fn step_ab2(
         &mut self,
@@ -383,6 +396,22 @@ impl FluidSolver {
         for (field, found) in arrays {
             if found != n {
                 return Err(FluidError::SizeMismatch { field: field.into(), expected: n, found });
+            }
+        }
+        if let Some(h) = &state.ab2 {
+            for (c, axis) in ["x", "y", "z"].iter().enumerate() {
+                for (name, found) in [
+                    ("rhs_m_s2", h.rhs_m_s2.c[c].len()),
+                    ("convection_m_s2", h.convection_m_s2.c[c].len()),
+                ] {
+                    if found != n {
+                        return Err(FluidError::SizeMismatch {
+                            field: format!("state.ab2.{name}.{axis}"),
+                            expected: n,
+                            found,
+                        });
+                    }
+                }
             }
         }
         let g = self.grid;

@@ -3,8 +3,10 @@
 //! against a converged RK3 solution on the same grid, with constant and with alternating step
 //! sizes, which exercise the variable-step coefficients), and the fluid acceleration it
 //! reports, Dũ/Dt = (uⁿ⁺¹ − uⁿ)/Δt + β₀C(uⁿ) + β₁C(uⁿ⁻¹), is the analytic material derivative
-//! −∇p/ρ + ν∇²u at mid-step to the accuracy of the scheme (within 1 % in L2; leaving out the
-//! β₁C(uⁿ⁻¹) term would be an error of ≈ 50 % of the convective acceleration).
+//! −∇p/ρ + ν∇²u at mid-step to the accuracy of the scheme: within 2 % in L2, the space error
+//! at 32 cells per 2π (measured 1.51 %, the same as RK3's), and within 1e-3 of RK3's own
+//! Dũ/Dt on the same grid (measured 1.0e-5); leaving out the β₁C(uⁿ⁻¹) term makes the first
+//! error 46 %.
 
 use std::f64::consts::PI;
 
@@ -123,4 +125,16 @@ fn ab2_acceleration_is_the_material_derivative() {
     // On the same grid the two integrators' accelerations differ only by their time errors.
     let diff = l2(&accels[0].0, &accels[1].0) / accels[0].1;
     assert!(diff < 1e-3, "AB2 against RK3: {diff}");
+}
+
+#[test]
+fn a_history_of_the_wrong_size_is_an_error_not_a_panic() {
+    let (grid, mut solver, mut state) = setup(8, Integrator::Ab2);
+    let force = FaceField::zeros(&grid);
+    solver.step(&mut state, &force, 0.01).expect("first step");
+    if let Some(h) = state.ab2.as_mut() {
+        h.convection_m_s2.c[1].pop();
+    }
+    let e = solver.step(&mut state, &force, 0.01).expect_err("refused");
+    assert!(e.to_string().contains("state.ab2.convection_m_s2.y"), "{e}");
 }

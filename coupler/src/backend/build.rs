@@ -67,6 +67,16 @@ pub fn build(s: &Setup) -> Result<(FluidAdapter, DemAdapter), CouplerError> {
 
 /// Builds the fluid adapter of `s` alone (the fluid side of a process-mode run).
 pub fn build_fluid(s: &Setup) -> Result<FluidAdapter, CouplerError> {
+    if s.handover == Handover::Source && s.fluid.integrator == fluid::Integrator::Ab2 {
+        // AB2 extrapolates F/ρ̄ inside H, so the momentum handed over per step is not FΔt and
+        // the source form's load correction (which removes Fⁿ/ρ̄ⁿ) would leave a false load.
+        return Err(CouplerError::InvalidInput {
+            what: "handover".into(),
+            detail: "the source handover of eq. 8 needs a Runge–Kutta fluid integrator: use \
+                     the overwrite handover with AB2, or RK3 with the source handover"
+                .into(),
+        });
+    }
     let grid = Grid::new(s.cells, s.spacing_m, [0.0; 3])?;
     let solver = FluidSolver::new(grid, s.boundaries, s.fluid.clone())?;
     let mut state = FluidState::at_rest(&grid, s.fluid.density_kg_m3);

@@ -186,8 +186,8 @@ pub struct Fluid {
     pub les: Les,
     /// Time integrator of the fluid: "rk3" (three pressure projections per step) or "ab2"
     /// (Adams–Bashforth, one projection per step; weakly unstable without viscous damping, so
-    /// it needs `coupling.cfl ≤ 0.5`, and its explicit diffusion limit is 0.08 instead of
-    /// RK3's 0.15). Default: "rk3".
+    /// it needs `coupling.cfl ≤ 0.5`; its explicit diffusion is stable to a viscous number of
+    /// 1/12, so the step uses 0.08 instead of RK3's 0.15). Default: "rk3".
     pub integrator: FluidIntegrator,
 }
 
