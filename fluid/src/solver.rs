@@ -254,19 +254,8 @@ impl FluidSolver {
             Integrator::Euler | Integrator::Ab2 => &EULER,
         };
         for &(gamma, zeta, c, conv_w) in stages {
-            let t = Instant::now();
-            self.fill_velocity_ghosts(state);
-            if self.params.smagorinsky.is_some() {
-                self.subgrid_viscosity(state);
-            }
-            tm.sgs_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
             let coef = Coefficients { t: state.t_s + c * dt_s, conv_w, gamma, zeta, dt: dt_s };
-            self.momentum_predictor(state, force, coef, false);
-            tm.momentum_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            self.project_stage(state, (gamma + zeta) * dt_s, density, &mut diag, &mut tm)?;
-            tm.pressure_s += t.elapsed().as_secs_f64();
+            self.stage(state, force, coef, false, density, &mut diag, &mut tm)?;
             std::mem::swap(&mut self.h, &mut self.h_prev);
         }
         state.t_s += dt_s;
@@ -306,19 +295,8 @@ impl FluidSolver {
         };
         // Dũ/Dt starts as −uⁿ/Δt + β₁C(uⁿ⁻¹); the history's convection then collects C(uⁿ).
         self.begin_acceleration_ab2(state, dt_s, beta1);
-        let t = Instant::now();
-        self.fill_velocity_ghosts(state);
-        if self.params.smagorinsky.is_some() {
-            self.subgrid_viscosity(state);
-        }
-        tm.sgs_s += t.elapsed().as_secs_f64();
-        let t = Instant::now();
         let coef = Coefficients { t: state.t_s, conv_w: 1.0, gamma: beta0, zeta: beta1, dt: dt_s };
-        self.momentum_predictor(state, force, coef, true);
-        tm.momentum_s += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        self.project_stage(state, (beta0 + beta1) * dt_s, density, &mut diag, &mut tm)?;
-        tm.pressure_s += t.elapsed().as_secs_f64();
+        self.stage(state, force, coef, true, density, &mut diag, &mut tm)?;
         if let Some(hist) = state.ab2.as_mut() {
             std::mem::swap(&mut self.h, &mut hist.rhs_m_s2);
             hist.dt_s = dt_s;
@@ -330,6 +308,34 @@ impl FluidSolver {
         tm.total_s = t0.elapsed().as_secs_f64();
         diag.timings = tm;
         Ok(diag)
+    }
+
+    /// One stage: ghosts and SGS viscosity, momentum and predictor, projection with the
+    /// coefficient (γ + ζ)Δt. `ab2`: H_prev and the convective term are the AB2 history's.
+    #[allow(clippy::too_many_arguments)]
+    fn stage(
+        &mut self,
+        state: &mut FluidState,
+        force: &ForceField,
+        coef: Coefficients,
+        ab2: bool,
+        density: Density,
+        diag: &mut StepDiagnostics,
+        tm: &mut StageTimings,
+    ) -> Result<(), FluidError> {
+        let t = Instant::now();
+        self.fill_velocity_ghosts(state);
+        if self.params.smagorinsky.is_some() {
+            self.subgrid_viscosity(state);
+        }
+        tm.sgs_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        self.momentum_predictor(state, force, coef, ab2);
+        tm.momentum_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        self.project_stage(state, (coef.gamma + coef.zeta) * coef.dt, density, diag, tm)?;
+        tm.pressure_s += t.elapsed().as_secs_f64();
+        Ok(())
     }
 
     /// Projects `state.velocity_m_s` onto divergence-free fields with coefficient `dt_s`
