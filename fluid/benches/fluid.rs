@@ -88,7 +88,8 @@ fn bench(
     let mut params = FluidParams { threads, smagorinsky, ..FluidParams::default() };
     let integrator = integrator();
     if integrator == Integrator::Ab2 {
-        (params.integrator, params.cfl, params.viscous_number) = (integrator, 0.3, 0.08);
+        (params.integrator, params.cfl) = (integrator, 0.3);
+        params.viscous_number = integrator.viscous_number();
     }
     let mut solver = FluidSolver::new(grid, bounds, params).expect("solver");
     let mut state = FluidState::at_rest(&grid, 1000.0);

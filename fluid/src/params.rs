@@ -65,6 +65,16 @@ impl Integrator {
         }
     }
 
+    /// The viscous number Δt·ν/Δ² the solver's defaults use with this integrator, below its
+    /// explicit-diffusion limit in 3-D: 0.15 for RK3 (limit 0.209) and Euler (1/6), 0.08 for
+    /// AB2 (1/12, and 1/(6(1 + r)) with steps growing by r ≤ 1.05).
+    pub fn viscous_number(self) -> f64 {
+        match self {
+            Integrator::Rk3 | Integrator::Euler => 0.15,
+            Integrator::Ab2 => 0.08,
+        }
+    }
+
     /// Pressure projections per step (3 for RK3, 1 otherwise).
     pub fn projections_per_step(self) -> usize {
         match self {
@@ -151,7 +161,7 @@ impl Default for FluidParams {
             viscous: ViscousTreatment::Explicit,
             pressure_solver: PressureSolver::DoddFerrante,
             cfl: 0.8,
-            viscous_number: 0.15,
+            viscous_number: Integrator::Rk3.viscous_number(),
             dt_max_s: f64::INFINITY,
             threads: 0,
         }

@@ -41,7 +41,7 @@ fn setup(n: usize, integrator: Integrator) -> (Grid, FluidSolver, FluidState) {
         gravity_m_s2: [0.0; 3],
         integrator,
         cfl: 0.3,
-        viscous_number: 0.08,
+        viscous_number: integrator.viscous_number(),
         threads: 1,
         ..FluidParams::default()
     };

@@ -60,7 +60,7 @@ fn setup(
         smagorinsky: Some(Smagorinsky { cs: 0.17, van_driest: true, van_driest_a_plus: 26.0 }),
         integrator,
         cfl: if integrator == Integrator::Ab2 { 0.3 } else { 0.8 },
-        viscous_number: if integrator == Integrator::Ab2 { 0.08 } else { 0.15 },
+        viscous_number: integrator.viscous_number(),
         ..FluidParams::default()
     };
     let s = FluidSolver::new(grid, Boundaries::sheet_flow(), params).expect("solver");

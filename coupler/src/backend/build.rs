@@ -185,8 +185,8 @@ pub fn setup_from_scene(
         ..FluidParams::default()
     };
     if s.fluid.integrator == crate::scene::types::FluidIntegrator::Ab2 {
-        // AB2's explicit diffusion is stable to 1/12 (fluid::Integrator::Ab2).
-        (fp.integrator, fp.viscous_number) = (fluid::Integrator::Ab2, 0.08);
+        fp.integrator = fluid::Integrator::Ab2;
+        fp.viscous_number = fp.integrator.viscous_number();
     }
     if s.physics.turbulence {
         fp.smagorinsky = Some(Smagorinsky {

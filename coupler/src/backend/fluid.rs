@@ -506,17 +506,12 @@ impl FluidBackend for FluidAdapter {
         self.last_dt_s = s.scalar(side, "last_dt_s")?;
         self.state.ab2 = if s.scalars.contains_key("ab2_dt_s") {
             let n = self.state.velocity_m_s.c[0].len();
-            let mut h = fluid::Ab2History {
-                rhs_m_s2: fluid::FaceField { c: [Vec::new(), Vec::new(), Vec::new()] },
-                convection_m_s2: fluid::FaceField { c: [Vec::new(), Vec::new(), Vec::new()] },
-                dt_s: s.scalar(side, "ab2_dt_s")?,
+            let mut field = |what: &str| -> Result<fluid::FaceField, CouplerError> {
+                let mut take = |a: &str| s.take_f64s(side, &format!("ab2_{what}_{a}_m_s2"), n);
+                Ok(fluid::FaceField { c: [take("x")?, take("y")?, take("z")?] })
             };
-            for (a, name) in ["x", "y", "z"].iter().enumerate() {
-                h.rhs_m_s2.c[a] = s.take_f64s(side, &format!("ab2_rhs_{name}_m_s2"), n)?;
-                h.convection_m_s2.c[a] =
-                    s.take_f64s(side, &format!("ab2_convection_{name}_m_s2"), n)?;
-            }
-            Some(h)
+            let (rhs_m_s2, convection_m_s2) = (field("rhs")?, field("convection")?);
+            Some(fluid::Ab2History { rhs_m_s2, convection_m_s2, dt_s: s.scalar(side, "ab2_dt_s")? })
         } else {
             None
         };

@@ -50,7 +50,7 @@ fn run_one(n: usize, integrator: Integrator) -> Result<Run, CouplerError> {
     };
     if integrator == Integrator::Ab2 {
         params.cfl = 0.3;
-        params.viscous_number = 0.08;
+        params.viscous_number = integrator.viscous_number();
     }
     let mut solver = FluidSolver::new(grid, Boundaries::periodic(), params)?;
     let mut state = FluidState::at_rest(&grid, 1.0);

@@ -272,14 +272,22 @@ pub fn settle_with(
 /// The fall, in diameters, that the digitized velocity history implies: its integral from rest
 /// at t = 0 (trapezoids) to its last point.
 pub fn digitized_fall_d(case: &TenCate) -> f64 {
-    let v = parse(case.velocity_csv);
+    cumulative_fall_d(&parse(case.velocity_csv)).last().copied().unwrap_or(0.0)
+}
+
+/// The fall in diameters from rest at t = 0 to each point of a `(t, v)` history (trapezoids
+/// on the speed |v|).
+fn cumulative_fall_d(history: &[(f64, f64)]) -> Vec<f64> {
     let mut prev = (0.0, 0.0);
     let mut fall = 0.0;
-    for &(t, u) in &v {
-        fall += 0.5 * (t - prev.0) * (u.abs() + prev.1);
-        prev = (t, u.abs());
-    }
-    fall / D
+    history
+        .iter()
+        .map(|&(t, v)| {
+            fall += 0.5 * (t - prev.0) * (v.abs() + prev.1) / D;
+            prev = (t, v.abs());
+            fall
+        })
+        .collect()
 }
 
 /// The gap/D of the digitized gap curve at its first and last points.
@@ -305,28 +313,21 @@ fn by_distance(
     min_d: f64,
     u_max: f64,
 ) -> (f64, usize) {
-    // Measured (distance, speed), from the landing backwards.
-    let mut exp = Vec::with_capacity(exp_v.len());
-    let mut dist = 0.0;
-    for k in (0..exp_v.len()).rev() {
-        if k + 1 < exp_v.len() {
-            let (a, b) = (exp_v[k], exp_v[k + 1]);
-            dist += 0.5 * (b.0 - a.0) * (a.1.abs() + b.1.abs()) / D;
-        }
-        exp.push((dist, exp_v[k].1.abs()));
-    }
-    // Simulated (gap, speed) per step, in time order.
-    let mut sim = Vec::with_capacity(history.len() + 1);
-    let (mut gap, mut prev) = (release_gap_d, (0.0, 0.0));
-    sim.push((gap, 0.0));
-    for &(t, v) in history {
-        gap += 0.5 * (t - prev.0) * (v + prev.1) / D;
-        prev = (t, v);
-        sim.push((gap, -v));
-    }
+    // Measured (distance to the landing, speed); simulated (gap, speed) per step in time order.
+    let fall = cumulative_fall_d(exp_v);
+    let landing = fall.last().copied().unwrap_or(0.0);
+    let exp = fall.iter().zip(exp_v).map(|(f, p)| (landing - f, p.1.abs()));
+    let sim: Vec<(f64, f64)> = std::iter::once((release_gap_d, 0.0))
+        .chain(
+            cumulative_fall_d(history)
+                .iter()
+                .zip(history)
+                .map(|(f, p)| (release_gap_d - f, p.1.abs())),
+        )
+        .collect();
     let mut sum = 0.0;
     let mut n = 0usize;
-    for &(d, u) in &exp {
+    for (d, u) in exp {
         if d <= min_d || d > BY_DISTANCE_MAX_D {
             continue;
         }
