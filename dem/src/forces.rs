@@ -116,7 +116,7 @@ fn rolling_torque(law: &ContactLaw, wa: &Vec3, wb: &Vec3, r_eff: f64, fn_abs: f6
 /// |δ| < |v_n|Δt/2 they are (1, δ). Both make the impulse of onset and release exact for linear
 /// δ(t), so the restitution and energy errors become second order and third order in Δt.
 #[inline(always)]
-fn onset_weights(delta: f64, vn: f64, dt: f64) -> (f64, f64) {
+pub(crate) fn onset_weights(delta: f64, vn: f64, dt: f64) -> (f64, f64) {
     let b = 0.5 * vn.abs() * dt;
     if delta >= b {
         (1.0, delta)
@@ -288,6 +288,7 @@ impl Linear {
 /// Kinematics of one ball packed for the pair loop (one cache-friendly record per particle):
 /// position (m), radius (m), dashpot velocity (m/s) and spin (rad/s).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 pub(crate) struct Kin {
     pub x: [f64; 3],
     pub r: f64,
@@ -297,7 +298,7 @@ pub(crate) struct Kin {
 
 /// Minimum image along the periodic axes: `half[a]` = L/2 (infinite on a non-periodic axis).
 #[inline(always)]
-fn min_image_1(d: f64, half: f64, len: f64) -> f64 {
+pub(crate) fn min_image_1(d: f64, half: f64, len: f64) -> f64 {
     if d > half {
         d - len
     } else if d < -half {

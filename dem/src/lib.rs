@@ -72,6 +72,7 @@ pub mod contact;
 pub mod convert;
 pub mod error;
 mod forces;
+mod lanes;
 pub mod liggghts;
 pub mod neighbor;
 pub mod particles;

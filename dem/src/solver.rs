@@ -7,6 +7,7 @@ use crate::DemError;
 use crate::contact::{ContactLaw, StableStep};
 use crate::error::check_param;
 use crate::forces::{self, Body};
+use crate::lanes;
 use crate::neighbor::{CellList, PairForce, check_domain};
 use crate::particles::{Particles, Quat, Vec3};
 use crate::world::World;
@@ -468,33 +469,22 @@ impl Dem {
         };
         // One chunk of pairs or one thread: the plain loop (see `over_chunks`).
         if rayon::current_num_threads() == 1 || cs.pairs.len() <= CHUNK {
-            let acc = &mut cs.acc;
             if !cs.acc_zero {
-                acc.fill([0.0; 6]);
+                cs.acc.fill([0.0; 6]);
             }
-            for (k, (&[a, b], xi)) in cs.pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
-                let (a, b) = (a as usize, b as usize);
-                let pf = pair(a, b, xi);
-                if store_pairs {
-                    cs.pair_out[k] = pf;
+            let pairs = &cs.pairs;
+            let mut sink = lanes::Sink {
+                acc: Some(&mut cs.acc[..]),
+                store: if store_pairs { Some(&mut cs.pair_out[..]) } else { None },
+            };
+            if let Some(l) = &linear {
+                lanes::linear_pairs(
+                    l, kin, pairs, &mut cs.xi, &half, &len, dt_hist, band, &mut sink,
+                );
+            } else {
+                for (k, (&pr, xi)) in pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
+                    sink.put(pr, k, &pair(pr[0] as usize, pr[1] as usize, xi));
                 }
-                if !touches(&pf) {
-                    continue;
-                }
-                let s = &mut acc[a];
-                s[0] -= pf.f.x;
-                s[1] -= pf.f.y;
-                s[2] -= pf.f.z;
-                s[3] += pf.ta.x;
-                s[4] += pf.ta.y;
-                s[5] += pf.ta.z;
-                let s = &mut acc[b];
-                s[0] += pf.f.x;
-                s[1] += pf.f.y;
-                s[2] += pf.f.z;
-                s[3] += pf.tb.x;
-                s[4] += pf.tb.y;
-                s[5] += pf.tb.z;
             }
             cs.acc_zero = false;
             return true;
@@ -504,9 +494,14 @@ impl Dem {
             .zip(cs.xi.par_chunks_mut(CHUNK))
             .zip(cs.pair_out.par_chunks_mut(CHUNK))
             .for_each(|((prs, xis), outs)| {
-                for k in 0..prs.len() {
-                    let [a, b] = prs[k];
-                    outs[k] = pair(a as usize, b as usize, &mut xis[k]);
+                if let Some(l) = &linear {
+                    let mut sink = lanes::Sink { acc: None, store: Some(outs) };
+                    lanes::linear_pairs(l, kin, prs, xis, &half, &len, dt_hist, band, &mut sink);
+                } else {
+                    for k in 0..prs.len() {
+                        let [a, b] = prs[k];
+                        outs[k] = pair(a as usize, b as usize, &mut xis[k]);
+                    }
                 }
             });
         false
@@ -684,7 +679,7 @@ impl Dem {
 /// Whether a pair force takes part in the sums: a zero force (no contact) is skipped by both
 /// the one-thread and the gathered sums (its torques are zero too), so they stay identical.
 #[inline(always)]
-fn touches(pf: &PairForce) -> bool {
+pub(crate) fn touches(pf: &PairForce) -> bool {
     pf.f.x != 0.0 || pf.f.y != 0.0 || pf.f.z != 0.0
 }
 
