@@ -27,31 +27,54 @@ pub(crate) struct Sink<'a> {
 }
 
 impl Sink<'_> {
-    /// Takes the force `pf` of pair `k`, `[a, b]`.
+    /// Takes the force `pf` of pair `k`, `[a, b]`, skipping it if it does not touch (for laws
+    /// whose torques need not vanish with the force).
+    #[inline(always)]
+    pub(crate) fn put_touching(&mut self, pr: [u32; 2], k: usize, pf: &PairForce) {
+        if let Some(st) = self.store.as_deref_mut() {
+            st[k] = *pf;
+        }
+        if let Some(acc) = self.acc.as_deref_mut()
+            && crate::solver::touches(pf)
+        {
+            add(acc, pr, pf);
+        }
+    }
+
+    /// Takes the force `pf` of pair `k`, `[a, b]` (linear law: see the comment inside).
     #[inline(always)]
     pub(crate) fn put(&mut self, [a, b]: [u32; 2], k: usize, pf: &PairForce) {
         if let Some(st) = self.store.as_deref_mut() {
             st[k] = *pf;
         }
-        let Some(acc) = self.acc.as_deref_mut() else { return };
-        if !crate::solver::touches(pf) {
-            return;
+        // Pairs out of contact are added too, without a branch. Under the linear law a pair
+        // with zero force has ±0 torques (n × f scaled), and a sum that starts at +0 is left
+        // bitwise unchanged by adding ±0 (it is never −0 itself: x + y is −0 only when both
+        // are), so the sums equal those that skip such pairs (`solver::touches`, as the
+        // gathered sums of more threads do).
+        if let Some(acc) = self.acc.as_deref_mut() {
+            add(acc, [a, b], pf);
         }
-        let s = &mut acc[a as usize];
-        s[0] -= pf.f.x;
-        s[1] -= pf.f.y;
-        s[2] -= pf.f.z;
-        s[3] += pf.ta.x;
-        s[4] += pf.ta.y;
-        s[5] += pf.ta.z;
-        let s = &mut acc[b as usize];
-        s[0] += pf.f.x;
-        s[1] += pf.f.y;
-        s[2] += pf.f.z;
-        s[3] += pf.tb.x;
-        s[4] += pf.tb.y;
-        s[5] += pf.tb.z;
     }
+}
+
+/// Adds the pair force `pf` of `[a, b]` to the per-particle sums `acc`.
+#[inline(always)]
+fn add(acc: &mut [[f64; 6]], [a, b]: [u32; 2], pf: &PairForce) {
+    let s = &mut acc[a as usize];
+    s[0] -= pf.f.x;
+    s[1] -= pf.f.y;
+    s[2] -= pf.f.z;
+    s[3] += pf.ta.x;
+    s[4] += pf.ta.y;
+    s[5] += pf.ta.z;
+    let s = &mut acc[b as usize];
+    s[0] += pf.f.x;
+    s[1] += pf.f.y;
+    s[2] += pf.f.z;
+    s[3] += pf.tb.x;
+    s[4] += pf.tb.y;
+    s[5] += pf.tb.z;
 }
 
 /// The scalar kernel over `pairs`, handing each force to `out(k, force)` in pair order.
@@ -215,6 +238,24 @@ mod avx {
     }
 
     impl M {
+        /// Whether every lane is true.
+        #[inline(always)]
+        fn all(self) -> bool {
+            self.bits() == (1 << L) - 1
+        }
+        /// Whether no lane is true.
+        #[inline(always)]
+        fn none(self) -> bool {
+            self.bits() == 0
+        }
+        /// `self` and not `o`.
+        #[inline(always)]
+        fn but_not(self, o: M) -> M {
+            #[allow(unsafe_code)]
+            unsafe {
+                M(_mm256_andnot_pd(o.0, self.0), _mm256_andnot_pd(o.1, self.1))
+            }
+        }
         #[inline(always)]
         fn and(self, o: M) -> M {
             #[allow(unsafe_code)]
@@ -318,12 +359,16 @@ mod avx {
 
     /// `forces::onset_weights(delta, vn, dt)` in lanes: (φ, δ_eff).
     #[inline(always)]
-    fn onset_weights(t: Avx2, delta: F, vn: F, dt: f64) -> (F, F) {
+    fn onset_weights(t: Avx2, delta: F, vn: F, dt: f64, outside: M) -> (F, F) {
         let c = |x| F::splat(t, x);
         let b = c(0.5) * vn.abs() * c(dt);
-        let s = delta + b;
         let full = delta.ge(b);
         let none = delta.le(-b);
+        // The divisions only where a pair in contact needs them (rare: |δ| < |v_n|Δt/2).
+        if full.or(none).or(outside).all() {
+            return (sel(full, c(1.0), c(0.0)), sel(full, delta, c(0.0)));
+        }
+        let s = delta + b;
         let phi = sel(full, c(1.0), sel(none, c(0.0), s / (c(2.0) * b)));
         let eff = sel(full, delta, sel(none, c(0.0), s * s / (c(4.0) * b)));
         (phi, eff)
@@ -369,7 +414,7 @@ mod avx {
         let vrz = dvz - (ux * ny - uy * nx);
         let vn = vrx * nx + vry * ny + vrz * nz;
         let (phi, delta_eff) = if num.dt_band > 0.0 {
-            onset_weights(t, delta, vn, num.dt_band)
+            onset_weights(t, delta, vn, num.dt_band, outside)
         } else {
             (c(1.0), delta)
         };
@@ -414,7 +459,9 @@ mod avx {
             let sc = limit / ft2.sqrt();
             let (mx, my, mz) = (sx * sc, sy * sc, sz * sc);
             (ftx, fty, ftz) = (sel(slide, mx, sx), sel(slide, my, sy), sel(slide, mz, sz));
-            if l.k_t > 0.0 {
+            if slide.but_not(outside).none() {
+                // No pair in contact slides: the springs stay (and the divisions are skipped).
+            } else if l.k_t > 0.0 {
                 x0 = sel(slide, -(mx + vtx * c_t) / k_t, x0);
                 x1 = sel(slide, -(my + vty * c_t) / k_t, x1);
                 x2 = sel(slide, -(mz + vtz * c_t) / k_t, x2);

@@ -483,7 +483,7 @@ impl Dem {
                 );
             } else {
                 for (k, (&pr, xi)) in pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
-                    sink.put(pr, k, &pair(pr[0] as usize, pr[1] as usize, xi));
+                    sink.put_touching(pr, k, &pair(pr[0] as usize, pr[1] as usize, xi));
                 }
             }
             cs.acc_zero = false;
