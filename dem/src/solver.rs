@@ -623,8 +623,12 @@ impl Dem {
                             t += tw;
                         }
                     }
-                    fs[k] = f;
-                    ts[k] = t;
+                    if drift.is_none() {
+                        // The contact load as the next advance starts from it (only the last
+                        // sub-step's is ever read).
+                        fs[k] = f;
+                        ts[k] = t;
+                    }
                     if h <= 0.0 {
                         continue;
                     }
