@@ -24,6 +24,11 @@ pub(crate) struct Sink<'a> {
     pub acc: Option<&'a mut [[f64; 6]]>,
     /// Per-pair forces (indexed like the pairs handed to the kernel), or none.
     pub store: Option<&'a mut [PairForce]>,
+    /// Particle `i` sums into `acc[i - base]`.
+    pub base: u32,
+    /// The second particle of a pair is summed only if below `end` (a later segment's pair
+    /// is summed there; see `segments.rs`).
+    pub end: u32,
 }
 
 impl Sink<'_> {
@@ -37,7 +42,7 @@ impl Sink<'_> {
         if let Some(acc) = self.acc.as_deref_mut()
             && crate::solver::touches(pf)
         {
-            add(acc, pr, pf);
+            add(acc, pr, pf, self.base, self.end);
         }
     }
 
@@ -53,22 +58,26 @@ impl Sink<'_> {
         // are), so the sums equal those that skip such pairs (`solver::touches`, as the
         // gathered sums of more threads do).
         if let Some(acc) = self.acc.as_deref_mut() {
-            add(acc, [a, b], pf);
+            add(acc, [a, b], pf, self.base, self.end);
         }
     }
 }
 
-/// Adds the pair force `pf` of `[a, b]` to the per-particle sums `acc`.
+/// Adds the pair force `pf` of `[a, b]` to the per-particle sums `acc` (particle i at
+/// `i - base`; `b` only if below `end`).
 #[inline(always)]
-fn add(acc: &mut [[f64; 6]], [a, b]: [u32; 2], pf: &PairForce) {
-    let s = &mut acc[a as usize];
+fn add(acc: &mut [[f64; 6]], [a, b]: [u32; 2], pf: &PairForce, base: u32, end: u32) {
+    let s = &mut acc[(a - base) as usize];
     s[0] -= pf.f.x;
     s[1] -= pf.f.y;
     s[2] -= pf.f.z;
     s[3] += pf.ta.x;
     s[4] += pf.ta.y;
     s[5] += pf.ta.z;
-    let s = &mut acc[b as usize];
+    if b >= end {
+        return;
+    }
+    let s = &mut acc[(b - base) as usize];
     s[0] += pf.f.x;
     s[1] += pf.f.y;
     s[2] += pf.f.z;
@@ -634,7 +643,7 @@ mod tests {
             }
             let mut xl = xi0.clone();
             let mut got = vec![PairForce::default(); pairs.len()];
-            let mut sink = Sink { acc: None, store: Some(&mut got) };
+            let mut sink = Sink { acc: None, store: Some(&mut got), base: 0, end: u32::MAX };
             linear_pairs(&l, &kin, &pairs, &mut xl, &half, &len, 1e-5, num, &mut sink);
             let bits = |v: &Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
             let (mut touching, mut released) = (0, 0);

@@ -56,11 +56,14 @@
 //! uses the half-step velocity); rotation by Euler's equations in the body frame (isotropic
 //! for balls) and a normalised first-order quaternion update. Contacts from a Verlet list
 //! (cell-list build, skin, rebuild when a particle moved more than skin/2) with tangential
-//! history merged across rebuilds. Pair forces are computed once per pair (balls under the linear
-//! law read one packed record per particle); on one thread they are summed per particle
-//! straight away in pair order, on more threads they go to a buffer gathered per particle in
-//! that same order, so results are bitwise identical for any number of rayon threads. The
-//! closing half kick of a sub-step and the next one's opening kick and drift are one pass. By default the dashpot sees a predicted full-step velocity and the jump of
+//! history merged across rebuilds. Balls under the linear law read one packed record per
+//! particle, eight pairs at a time on AVX2 (bitwise the scalar kernel's results), and their
+//! forces are summed per particle straight away in pair order: on one thread by one loop, on
+//! more by contiguous particle segments that first take the pairs crossing in from earlier
+//! segments. Other laws and shapes compute each pair once, into a buffer gathered per particle
+//! in that same order on more threads. Results are bitwise identical for any number of rayon
+//! threads. The closing half kick of a sub-step and the next one's opening kick and drift are
+//! one pass. By default the dashpot sees a predicted full-step velocity and the jump of
 //! a linear contact at δ = 0 is weighted by the fraction of the step in contact (second-order
 //! restitution, third-order energy error per contact event); `DemParams { second_order_damping:
 //! false, coulomb_spring_only: true, .. }` reproduces LIGGGHTS' discrete model. Convex shapes:
@@ -76,6 +79,7 @@ mod lanes;
 pub mod liggghts;
 pub mod neighbor;
 pub mod particles;
+mod segments;
 pub mod shape;
 pub mod solver;
 pub mod world;

@@ -52,6 +52,8 @@ pub struct ContactState {
     pub(crate) pairs_old: Vec<[u32; 2]>,
     pub(crate) first_off_old: Vec<u32>,
     pub(crate) xi_old: Vec<Vec3>,
+    /// Scratch of the segmented pair sums on several threads.
+    pub(crate) segments: crate::segments::SegmentScratch,
     /// Whether every particle was a ball at the last rebuild (fast path).
     pub(crate) all_balls: bool,
     /// Number of neighbour-list rebuilds so far.
@@ -139,6 +141,7 @@ impl ContactState {
             self.wall_xi.resize(n * nw, Vec3::zeros());
         }
         self.pair_out.resize(self.pairs.len(), PairForce::default());
+        self.segments.invalidate();
         self.force.resize(n, Vec3::zeros());
         self.torque.resize(n, Vec3::zeros());
         self.kin.resize(n, crate::forces::Kin::default());

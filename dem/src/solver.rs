@@ -7,10 +7,10 @@ use crate::DemError;
 use crate::contact::{ContactLaw, StableStep};
 use crate::error::check_param;
 use crate::forces::{self, Body};
-use crate::lanes;
 use crate::neighbor::{CellList, PairForce, check_domain};
 use crate::particles::{Particles, Quat, Vec3};
 use crate::world::World;
+use crate::{lanes, segments};
 
 /// Particles per parallel work item (fixed, so results never depend on the thread count).
 const CHUNK: usize = 512;
@@ -394,13 +394,13 @@ impl Dem {
         )
     }
 
-    /// Pair forces over the Verlet list. On one rayon thread the forces are summed into the
-    /// per-particle accumulator straight away, in pair order (returns `true`); on
-    /// more threads they go to the pair buffer, one work item per fixed chunk of pairs, for
-    /// [`Dem::gather`] to sum per particle in the same order (returns `false`). Both orders
-    /// are the same, so the sums are bitwise identical for any thread count. The pair buffer
-    /// is also filled on one thread when `store_pairs` (the last sub-step of an `advance`,
-    /// for [`contact_stats`]).
+    /// Pair forces over the Verlet list. On one rayon thread, and for balls under the linear
+    /// law on any number (`segments.rs`), the forces are summed into the per-particle
+    /// accumulator straight away, in pair order (returns `true`); otherwise they go to the
+    /// pair buffer, one work item per fixed chunk of pairs, for [`Dem::gather`] to sum per
+    /// particle in the same order (returns `false`). The orders are the same, so the sums are
+    /// bitwise identical for any thread count. The pair buffer is also filled when
+    /// `store_pairs` (the last sub-step of an `advance`, for [`contact_stats`]).
     fn contact_forces(&self, p: &mut Particles, dt_hist: f64, store_pairs: bool) -> bool {
         let ext = self.world.extent_m();
         let world = &self.world;
@@ -476,6 +476,8 @@ impl Dem {
             let mut sink = lanes::Sink {
                 acc: Some(&mut cs.acc[..]),
                 store: if store_pairs { Some(&mut cs.pair_out[..]) } else { None },
+                base: 0,
+                end: u32::MAX,
             };
             if let Some(l) = &linear {
                 lanes::linear_pairs(
@@ -489,19 +491,34 @@ impl Dem {
             cs.acc_zero = false;
             return true;
         }
+        if let Some(l) = &linear {
+            if !cs.acc_zero {
+                cs.acc.fill([0.0; 6]);
+            }
+            let inp = segments::Inputs {
+                law: l,
+                kin,
+                pairs: &cs.pairs,
+                first_off: &cs.first_off,
+                half: &half,
+                len: &len,
+                dt_hist,
+                num: band,
+            };
+            let store = if store_pairs { Some(&mut cs.pair_out[..]) } else { None };
+            let threads = rayon::current_num_threads();
+            segments::sum_pairs(inp, &mut cs.xi, &mut cs.acc, store, &mut cs.segments, threads);
+            cs.acc_zero = false;
+            return true;
+        }
         cs.pairs
             .par_chunks(CHUNK)
             .zip(cs.xi.par_chunks_mut(CHUNK))
             .zip(cs.pair_out.par_chunks_mut(CHUNK))
             .for_each(|((prs, xis), outs)| {
-                if let Some(l) = &linear {
-                    let mut sink = lanes::Sink { acc: None, store: Some(outs) };
-                    lanes::linear_pairs(l, kin, prs, xis, &half, &len, dt_hist, band, &mut sink);
-                } else {
-                    for k in 0..prs.len() {
-                        let [a, b] = prs[k];
-                        outs[k] = pair(a as usize, b as usize, &mut xis[k]);
-                    }
+                for k in 0..prs.len() {
+                    let [a, b] = prs[k];
+                    outs[k] = pair(a as usize, b as usize, &mut xis[k]);
                 }
             });
         false

@@ -1,7 +1,9 @@
 //! Bitwise determinism for any rayon thread count: 1200 falling and colliding spheres (more
-//! than two parallel work items of 512) advanced 3000 sub-steps on 1, 2 and 3 threads end in
-//! identical positions, velocities, spins and contact forces (every reduction is per fixed
-//! chunk, the force gather is in a fixed pair order).
+//! than two parallel work items of 512) in a box periodic in x and z, advanced 3000 sub-steps
+//! on 1, 2, 3 and 4 threads, end in identical positions, velocities, spins and contact forces.
+//! Every reduction is per fixed chunk, and every particle's pair forces are summed in pair
+//! order: on one thread by one loop, on more by contiguous particle segments that start with
+//! the pairs crossing in from earlier segments and the periodic wrap (`segments.rs`).
 
 use dem::bed::{BedSpec, SizeClass, insert_random};
 use dem::{ContactLaw, Dem, DemParams, Gravity, Particles, Vec3, Wall, World};
@@ -41,7 +43,7 @@ fn run(threads: usize) -> Particles {
 fn results_are_bitwise_identical_for_any_thread_count() {
     let a = run(1);
     assert!(a.contacts.pair_count() > 0);
-    for t in [2, 3] {
+    for t in [2, 3, 4] {
         let b = run(t);
         assert_eq!(a.position_m, b.position_m, "positions differ on {t} threads");
         assert_eq!(a.velocity_m_s, b.velocity_m_s, "velocities differ on {t} threads");
