@@ -206,13 +206,13 @@ mod avx {
                 F(_mm256_set1_pd(x), _mm256_set1_pd(x))
             }
         }
-        /// The first `L` values of `v`.
+        /// Lane k = `f(k)` (scalar loads straight into the registers: no round trip through a
+        /// stack array, whose scalar stores a vector load cannot forward).
         #[inline(always)]
-        fn load(_: Avx2, v: &[f64]) -> F {
-            assert!(v.len() >= L);
+        fn from_fn(_: Avx2, f: impl Fn(usize) -> f64) -> F {
             #[allow(unsafe_code)]
             unsafe {
-                F(_mm256_loadu_pd(v.as_ptr()), _mm256_loadu_pd(v.as_ptr().add(4)))
+                F(_mm256_set_pd(f(3), f(2), f(1), f(0)), _mm256_set_pd(f(7), f(6), f(5), f(4)))
             }
         }
         #[inline(always)]
@@ -429,9 +429,8 @@ mod avx {
         };
         let fn_mag = c(l.k_n) * delta_eff - c(l.c_n) * vn * phi;
         let (vtx, vty, vtz) = (vrx - nx * vn, vry - ny * vn, vrz - nz * vn);
-        let xs: [f64; 3 * L] = std::array::from_fn(|j| xi[j % L][j / L]);
         let (ox, oy, oz) =
-            (F::load(t, &xs[..L]), F::load(t, &xs[L..2 * L]), F::load(t, &xs[2 * L..]));
+            (F::from_fn(t, |k| xi[k].x), F::from_fn(t, |k| xi[k].y), F::from_fn(t, |k| xi[k].z));
         let x_old2 = ox * ox + oy * oy + oz * oz;
         let xn = ox * nx + oy * ny + oz * nz;
         let (mut x0, mut x1, mut x2) = (ox - nx * xn, oy - ny * xn, oz - nz * xn);
