@@ -52,6 +52,8 @@ pub struct ContactState {
     pub(crate) pairs_old: Vec<[u32; 2]>,
     pub(crate) first_off_old: Vec<u32>,
     pub(crate) xi_old: Vec<Vec3>,
+    /// Per-particle kick factors of the current advance: [1/m, h/I] (`solver::fill_kick`).
+    pub(crate) kick: Vec<[f64; 2]>,
     /// Scratch of the segmented pair sums on several threads.
     pub(crate) segments: crate::segments::SegmentScratch,
     /// Whether every particle was a ball at the last rebuild (fast path).

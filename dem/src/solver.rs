@@ -254,6 +254,7 @@ impl Dem {
             self.gather(p, &[], &[], 0.0, 0.0, summed, None);
             p.contacts.forces_valid = true;
         }
+        fill_kick(p, 0.5 * dt);
         let mut moved2 = self.kick_drift(p, ext_force_n, ext_torque_n_m, dt);
         for s in 0..n_sub {
             let last = s + 1 == n_sub;
@@ -322,9 +323,9 @@ impl Dem {
                     if rotation {
                         let t = if ext_t.is_empty() { Vec3::zeros() } else { ext_t[i] };
                         let ball = shape[i].is_ball();
-                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt);
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt, 0.5 * dt / inertia[i].x);
                         qs[k] = rotate(&qs[k], &ws[k], dt);
-                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt);
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt, 0.5 * dt / inertia[i].x);
                     } else {
                         qs[k] = rotate(&qs[k], &ws[k], dt);
                     }
@@ -354,8 +355,8 @@ impl Dem {
         let predict = self.params.second_order_damping;
         let rotation = self.params.rotation;
         let cs = &mut p.contacts;
-        let (fc, tc, refp) = (&cs.force, &cs.torque, &cs.ref_pos);
-        let (mass, inertia, shape, rad) = (&p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.radius_m);
+        let (fc, tc, refp, kick) = (&cs.force, &cs.torque, &cs.ref_pos, &cs.kick);
+        let (inertia, shape, rad) = (&p.inertia_kg_m2, &p.shape, &p.radius_m);
         over_chunks!(
             |(c, ((((xs, vs), ws), qs), kins)): KdChunk| {
                 let mut worst = 0.0f64;
@@ -369,11 +370,12 @@ impl Dem {
                     if !ext_t.is_empty() {
                         t += ext_t[i];
                     }
-                    let dv = (f * (1.0 / mass[i]) + g) * h;
+                    let [inv_m, h_i] = kick[i];
+                    let dv = (f * inv_m + g) * h;
                     let d2 = open_and_drift(
                         (world, &ext),
                         (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
-                        (dv, &t, &inertia[i], shape[i].is_ball(), rad[i], &refp[i]),
+                        (dv, &t, &inertia[i], h_i, shape[i].is_ball(), rad[i], &refp[i]),
                         (h, dt, rotation, predict),
                     );
                     worst = worst.max(d2);
@@ -559,7 +561,7 @@ impl Dem {
         }
         let (first_off, second_off, second_pairs, pair_out) =
             (&cs.first_off, &cs.second_off, &cs.second_pairs, &cs.pair_out);
-        let refp = &cs.ref_pos;
+        let (refp, kick) = (&cs.ref_pos, &cs.kick);
         let (rad, mass, inertia, shape, shapes) =
             (&p.radius_m, &p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.shapes);
         let worst = over_chunks!(
@@ -657,17 +659,18 @@ impl Dem {
                     if !ext_t.is_empty() {
                         tt += ext_t[i];
                     }
-                    let dv = (ft * (1.0 / mass[i]) + g) * h;
+                    let [inv_m, h_i] = kick[i];
+                    let dv = (ft * inv_m + g) * h;
                     vs[k] += dv;
                     if rotation {
-                        ws[k] = kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h);
+                        ws[k] = kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h, h_i);
                     }
                     let Some(dt) = drift else { continue };
                     // The next sub-step's opening half kick (the same load) and drift.
                     let d2 = open_and_drift(
                         (world, &ext),
                         (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
-                        (dv, &tt, &inertia[i], ball, rad[i], &refp[i]),
+                        (dv, &tt, &inertia[i], h_i, ball, rad[i], &refp[i]),
                         (h, dt, rotation, predict),
                     );
                     worst = worst.max(d2);
@@ -720,11 +723,11 @@ fn all_finite(d2: f64, v: &Vec3, w: &Vec3) -> bool {
 fn open_and_drift(
     (world, ext): (&World, &Vec3),
     (x, v, w, q, kin): (&mut Vec3, &mut Vec3, &mut Vec3, &mut Quat, &mut forces::Kin),
-    (dv, t, inertia, ball, r, refp): (Vec3, &Vec3, &Vec3, bool, f64, &Vec3),
+    (dv, t, inertia, h_i, ball, r, refp): (Vec3, &Vec3, &Vec3, f64, bool, f64, &Vec3),
     (h, dt, rotation, predict): (f64, f64, bool, bool),
 ) -> f64 {
     *v += dv;
-    let w_new = if rotation { kick_omega(w, t, inertia, q, ball, h) } else { *w };
+    let w_new = if rotation { kick_omega(w, t, inertia, q, ball, h, h_i) } else { *w };
     let dw = w_new - *w;
     *w = w_new;
     let (vp, wp) = if predict { (*v + dv, w_new + dw) } else { (*v, w_new) };
@@ -742,6 +745,15 @@ fn kin_of(x: &Vec3, r: f64, v: &Vec3, w: &Vec3) -> forces::Kin {
     forces::Kin { x: [x.x, x.y, x.z], r, v: [v.x, v.y, v.z], w: [w.x, w.y, w.z] }
 }
 
+/// Fills the per-particle kick factors of this advance: 1/m and, for balls, h/I with the half
+/// step `h` (the same values the kicks would divide out each sub-step, so the same bits;
+/// divisions stay out of the sub-step loop).
+fn fill_kick(p: &mut Particles, h: f64) {
+    let kick = &mut p.contacts.kick;
+    kick.clear();
+    kick.extend(p.mass_kg.iter().zip(&p.inertia_kg_m2).map(|(m, i)| [1.0 / m, h / i.x]));
+}
+
 /// Fills the packed pair-loop records from the current state before a first force pass (the
 /// dashpots then see the current velocities).
 fn fill_kin(p: &mut Particles) {
@@ -752,11 +764,12 @@ fn fill_kin(p: &mut Particles) {
     }
 }
 
-/// Angular half kick: isotropic (balls) or Euler's equations in the body frame.
+/// Angular half kick over `h`: isotropic for balls (`h_i` = h / I), else Euler's equations in
+/// the body frame.
 #[inline(always)]
-fn kick_omega(w: &Vec3, t: &Vec3, inertia: &Vec3, q: &Quat, ball: bool, h: f64) -> Vec3 {
+fn kick_omega(w: &Vec3, t: &Vec3, inertia: &Vec3, q: &Quat, ball: bool, h: f64, h_i: f64) -> Vec3 {
     if ball {
-        w + t * (h / inertia.x)
+        w + t * h_i
     } else {
         let wb = q.inverse_transform_vector(w);
         let tb = q.inverse_transform_vector(t);
