@@ -185,7 +185,71 @@ fn integrator() -> Integrator {
     }
 }
 
+/// Field arrays at staggered page offsets, as in `cosim` (see `fluid::alloc`); set
+/// `FLUID_BENCH_SYSTEM_ALLOC=1` to measure with the plain system allocator instead.
+#[global_allocator]
+static ALLOC: Switchable = Switchable(fluid::StaggeredAlloc::new());
+
+/// [`fluid::StaggeredAlloc`], or the system allocator when `FLUID_BENCH_SYSTEM_ALLOC` is set
+/// at start-up (an A/B switch for the benchmark; decided before the first large block).
+struct Switchable(fluid::StaggeredAlloc);
+
+static SYSTEM_ONLY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+
+fn system_only() -> bool {
+    *SYSTEM_ONLY.get_or_init(|| std::env::var_os("FLUID_BENCH_SYSTEM_ALLOC").is_some())
+}
+
+#[allow(unsafe_code)]
+// SAFETY: forwards to one of two allocators; which one is fixed before any large block is
+// served (`system_only` is decided at the start of `main`), and the staggered allocator
+// serves small blocks through `System` itself, so a block is always freed by the allocator
+// that made it.
+unsafe impl std::alloc::GlobalAlloc for Switchable {
+    unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
+        // SAFETY: the caller's contract, forwarded.
+        unsafe {
+            if SYSTEM_ONLY.get() == Some(&true) {
+                std::alloc::System.alloc(l)
+            } else {
+                self.0.alloc(l)
+            }
+        }
+    }
+    unsafe fn alloc_zeroed(&self, l: std::alloc::Layout) -> *mut u8 {
+        // SAFETY: as `alloc`.
+        unsafe {
+            if SYSTEM_ONLY.get() == Some(&true) {
+                std::alloc::System.alloc_zeroed(l)
+            } else {
+                self.0.alloc_zeroed(l)
+            }
+        }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
+        // SAFETY: as `alloc`.
+        unsafe {
+            if SYSTEM_ONLY.get() == Some(&true) {
+                std::alloc::System.dealloc(p, l)
+            } else {
+                self.0.dealloc(p, l)
+            }
+        }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
+        // SAFETY: as `alloc`.
+        unsafe {
+            if SYSTEM_ONLY.get() == Some(&true) {
+                std::alloc::System.realloc(p, l, n)
+            } else {
+                self.0.realloc(p, l, n)
+            }
+        }
+    }
+}
+
 fn main() {
+    let system = system_only();
     let quick =
         std::env::var("FLUID_BENCH_QUICK").is_ok() || std::env::args().any(|a| a == "--quick");
     // Optional filters for quick before/after comparisons: FLUID_BENCH_SIZES="128x128x128,64x64x64",
@@ -224,6 +288,14 @@ fn main() {
         bw[1]
     );
     println!("bandwidth floor counted: {FLOOR_BYTES_PER_CELL} bytes/cell/projection");
+    println!(
+        "allocator: {}",
+        if system {
+            "system (FLUID_BENCH_SYSTEM_ALLOC: every field array at the same page offset)"
+        } else {
+            "fluid::StaggeredAlloc (field arrays at staggered page offsets)"
+        }
+    );
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!("load average at start: {}", load.trim());
     println!(

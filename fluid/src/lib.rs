@@ -55,6 +55,7 @@
 //! - `FluidParams::threads` chooses the solver's own rayon pool size (results do not depend
 //!   on it).
 
+pub mod alloc;
 pub mod bc;
 pub mod diagnostics;
 pub mod error;
@@ -68,6 +69,7 @@ pub mod solver;
 pub mod state;
 pub mod viscous;
 
+pub use alloc::StaggeredAlloc;
 pub use diagnostics::{StageTimings, StepDiagnostics};
 pub use error::FluidError;
 pub use grid::{Axis, Boundaries, BoundaryKind, Grid};
