@@ -2,7 +2,7 @@
 //!
 //! The system allocator serves every large block (glibc: 128 KiB and up, at first) with a
 //! fresh `mmap`, so every field array of a solver starts at the same offset in its page (16
-//! bytes). The momentum pass then stores H[i] while it loads u at i − 1, i ± row, i ± plane from
+//! bytes). The momentum pass then stores H(i) while it loads u at i − 1, i ± row, i ± plane from
 //! arrays whose addresses agree in their low 12 bits, and the CPU takes each such load for one
 //! that may depend on the store in flight ("4K aliasing"): on this project's AMD EPYC VM the
 //! sheet-flow momentum pass at 128³ ran 1.7× slower in a fresh process than in one whose

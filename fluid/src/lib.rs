@@ -18,6 +18,10 @@
 //! # Ok::<(), fluid::FluidError>(())
 //! ```
 //!
+//! - Speed: a program that runs the solver should install [`StaggeredAlloc`] as its global
+//!   allocator (`cosim` does): with the system allocator every field array of a fresh process
+//!   starts at the same page offset, and 4K aliasing in the momentum pass makes a step up to
+//!   1.3× slower ([`alloc`]).
 //! - Layout: see [`grid`] — every field is a flat padded array, x fastest, one ghost layer;
 //!   [`Grid::index`], [`Grid::cell_centre_m`], [`Grid::face_centre_m`] give the exact locations
 //!   (u on the low-x face of cell (i,j,k), etc.). The coupler writes ρ̄ (cell centres) and F
