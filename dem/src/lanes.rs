@@ -17,6 +17,23 @@ use crate::Vec3;
 use crate::forces::{self, Kin, Linear, Numerics};
 use crate::neighbor::PairForce;
 
+/// What the linear ball–ball kernel reads besides the pairs and their springs.
+#[derive(Clone, Copy)]
+pub(crate) struct Kernel<'a> {
+    /// The law's constants.
+    pub law: &'a Linear,
+    /// The packed records of all particles.
+    pub kin: &'a [Kin],
+    /// Half the box along each periodic axis (infinite otherwise), m.
+    pub half: [f64; 3],
+    /// The box along each axis, m.
+    pub len: [f64; 3],
+    /// Sub-step of the spring update, s.
+    pub dt_hist: f64,
+    /// Numerical options.
+    pub num: Numerics,
+}
+
 /// Where pair forces go, in pair order: summed per particle (−f and ta on the first, +f and tb
 /// on the second; pairs out of contact skipped) and/or stored per pair.
 pub(crate) struct Sink<'a> {
@@ -74,10 +91,14 @@ fn add(acc: &mut [[f64; 6]], [a, b]: [u32; 2], pf: &PairForce, base: u32, end: u
     s[3] += pf.ta.x;
     s[4] += pf.ta.y;
     s[5] += pf.ta.z;
-    if b >= end {
-        return;
+    if b < end {
+        add_second(&mut acc[(b - base) as usize], pf);
     }
-    let s = &mut acc[(b - base) as usize];
+}
+
+/// Adds the second particle's share of the pair force `pf` (+f, tb) to its sums `s`.
+#[inline(always)]
+pub(crate) fn add_second(s: &mut [f64; 6], pf: &PairForce) {
     s[0] += pf.f.x;
     s[1] += pf.f.y;
     s[2] += pf.f.z;
@@ -86,19 +107,10 @@ fn add(acc: &mut [[f64; 6]], [a, b]: [u32; 2], pf: &PairForce, base: u32, end: u
     s[5] += pf.tb.z;
 }
 
-/// The scalar kernel over `pairs`, handing each force to `out(k, force)` in pair order.
+/// The scalar kernel over `pairs`, handing each force to `out` in pair order as pair `k0 + k`.
 #[inline(always)]
-fn pairs_scalar(
-    l: &Linear,
-    kin: &[Kin],
-    pairs: &[[u32; 2]],
-    xi: &mut [Vec3],
-    half: &[f64; 3],
-    len: &[f64; 3],
-    dt_hist: f64,
-    num: Numerics,
-    out: &mut Sink,
-) {
+fn pairs_scalar(kn: &Kernel, k0: usize, pairs: &[[u32; 2]], xi: &mut [Vec3], out: &mut Sink) {
+    let (l, kin, half, len, dt_hist, num) = (kn.law, kn.kin, &kn.half, &kn.len, kn.dt_hist, kn.num);
     for (k, (&[a, b], x)) in pairs.iter().zip(xi.iter_mut()).enumerate() {
         let pf = forces::ball_pair_kin(
             l,
@@ -110,7 +122,7 @@ fn pairs_scalar(
             dt_hist,
             num,
         );
-        out.put([a, b], k, &pf);
+        out.put([a, b], k0 + k, &pf);
     }
 }
 
@@ -122,9 +134,9 @@ mod avx {
 
     use std::arch::x86_64::*;
 
-    use super::Sink;
+    use super::{Kernel, Sink};
     use crate::Vec3;
-    use crate::forces::{self, Kin, Linear, Numerics};
+    use crate::forces::{self, Kin};
     use crate::neighbor::PairForce;
 
     /// Lanes per batch: two AVX registers per quantity, so that two independent chains of
@@ -386,17 +398,9 @@ mod avx {
     /// One batch: `L` pairs `(a, b)` with their tangential springs `xi`; returns the `L` pair
     /// forces (and updates `xi`) exactly as `L` calls of [`forces::ball_pair_kin`] would.
     #[inline(always)]
-    fn batch(
-        t: Avx2,
-        l: &Linear,
-        kin: &[Kin],
-        pairs: &[[u32; 2]],
-        xi: &mut [Vec3],
-        half: &[f64; 3],
-        len: &[f64; 3],
-        dt_hist: f64,
-        num: Numerics,
-    ) -> [PairForce; L] {
+    fn batch(t: Avx2, kn: &Kernel, pairs: &[[u32; 2]], xi: &mut [Vec3]) -> [PairForce; L] {
+        let (l, kin, half, len, dt_hist, num) =
+            (kn.law, kn.kin, &kn.half, &kn.len, kn.dt_hist, kn.num);
         let c = |x| F::splat(t, x);
         let [ax, ay, az, ar, avx, avy, avz, awx, awy, awz] =
             gather(t, std::array::from_fn(|k| &kin[pairs[k][0] as usize]));
@@ -520,67 +524,40 @@ mod avx {
     #[target_feature(enable = "avx2")]
     pub(super) fn pairs_avx2(
         t: Avx2,
-        l: &Linear,
-        kin: &[Kin],
+        kn: &Kernel,
         pairs: &[[u32; 2]],
         xi: &mut [Vec3],
-        half: &[f64; 3],
-        len: &[f64; 3],
-        dt_hist: f64,
-        num: Numerics,
         out: &mut Sink,
     ) {
         let n4 = pairs.len() / L * L;
         for (c, (prs, xs)) in
             pairs[..n4].chunks_exact(L).zip(xi[..n4].chunks_exact_mut(L)).enumerate()
         {
-            let pf = batch(t, l, kin, prs, xs, half, len, dt_hist, num);
+            let pf = batch(t, kn, prs, xs);
             for (k, f) in pf.iter().enumerate() {
                 out.put(prs[k], c * L + k, f);
             }
         }
-        for k in n4..pairs.len() {
-            let [a, b] = pairs[k];
-            let pf = forces::ball_pair_kin(
-                l,
-                &kin[a as usize],
-                &kin[b as usize],
-                half,
-                len,
-                &mut xi[k],
-                dt_hist,
-                num,
-            );
-            out.put(pairs[k], k, &pf);
-        }
+        let (prs, xs) = (&pairs[n4..], &mut xi[n4..]);
+        super::pairs_scalar(kn, n4, prs, xs, out);
     }
 }
 
 /// The linear-law forces of `pairs` (with springs `xi`), handed to `out(k, force)` in pair
 /// order: eight at a time on AVX2 where this CPU has it, else one at a time; the same bits
 /// either way.
-pub(crate) fn linear_pairs(
-    l: &Linear,
-    kin: &[Kin],
-    pairs: &[[u32; 2]],
-    xi: &mut [Vec3],
-    half: &[f64; 3],
-    len: &[f64; 3],
-    dt_hist: f64,
-    num: Numerics,
-    out: &mut Sink,
-) {
+pub(crate) fn linear_pairs(kn: &Kernel, pairs: &[[u32; 2]], xi: &mut [Vec3], out: &mut Sink) {
     debug_assert_eq!(pairs.len(), xi.len());
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = avx::Avx2::detect() {
         // SAFETY: `t` proves the CPU has AVX2, the only requirement of `pairs_avx2`.
         #[allow(unsafe_code)]
         unsafe {
-            avx::pairs_avx2(t, l, kin, pairs, xi, half, len, dt_hist, num, out);
+            avx::pairs_avx2(t, kn, pairs, xi, out);
         }
         return;
     }
-    pairs_scalar(l, kin, pairs, xi, half, len, dt_hist, num, out);
+    pairs_scalar(kn, 0, pairs, xi, out);
 }
 
 #[cfg(test)]
@@ -643,7 +620,8 @@ mod tests {
             let mut xl = xi0.clone();
             let mut got = vec![PairForce::default(); pairs.len()];
             let mut sink = Sink { acc: None, store: Some(&mut got), base: 0, end: u32::MAX };
-            linear_pairs(&l, &kin, &pairs, &mut xl, &half, &len, 1e-5, num, &mut sink);
+            let kn = Kernel { law: &l, kin: &kin, half, len, dt_hist: 1e-5, num };
+            linear_pairs(&kn, &pairs, &mut xl, &mut sink);
             let bits = |v: &Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
             let (mut touching, mut released) = (0, 0);
             for k in 0..pairs.len() {

@@ -13,8 +13,8 @@
 //! pass.
 
 use crate::Vec3;
-use crate::forces::{self, Kin, Linear, Numerics};
-use crate::lanes::{self, Sink};
+use crate::forces;
+use crate::lanes::{self, Kernel, Sink};
 use crate::neighbor::PairForce;
 
 /// The segment plan and its scratch (made at the first force pass after a neighbour rebuild or
@@ -80,18 +80,15 @@ impl SegmentScratch {
     }
 }
 
-/// The shared inputs of the kernel.
+/// The shared inputs of the segmented sums.
 #[derive(Clone, Copy)]
 pub(crate) struct Inputs<'a> {
-    pub law: &'a Linear,
-    pub kin: &'a [Kin],
+    /// The pair kernel's inputs.
+    pub kernel: Kernel<'a>,
+    /// The Verlet pairs, sorted.
     pub pairs: &'a [[u32; 2]],
     /// `first_off[i]..first_off[i + 1]`: the pairs whose first particle is i (n + 1 entries).
     pub first_off: &'a [u32],
-    pub half: &'a [f64; 3],
-    pub len: &'a [f64; 3],
-    pub dt_hist: f64,
-    pub num: Numerics,
 }
 
 /// Sums the forces of all pairs into `acc` (zero on entry) on `threads` segments, updating
@@ -123,38 +120,17 @@ pub(crate) fn sum_pairs(
         for j in sc.cross_off[s]..sc.cross_off[s + 1] {
             let [a, b] = inp.pairs[sc.cross[j] as usize];
             let mut x = sc.xi_cross[j];
+            let kn = &inp.kernel;
+            let (ka, kb) = (&kn.kin[a as usize], &kn.kin[b as usize]);
             let pf = forces::ball_pair_kin(
-                inp.law,
-                &inp.kin[a as usize],
-                &inp.kin[b as usize],
-                inp.half,
-                inp.len,
-                &mut x,
-                inp.dt_hist,
-                inp.num,
+                kn.law, ka, kb, &kn.half, &kn.len, &mut x, kn.dt_hist, kn.num,
             );
-            let acc = &mut seg.acc[b as usize - m0];
-            acc[0] += pf.f.x;
-            acc[1] += pf.f.y;
-            acc[2] += pf.f.z;
-            acc[3] += pf.tb.x;
-            acc[4] += pf.tb.y;
-            acc[5] += pf.tb.z;
+            lanes::add_second(&mut seg.acc[b as usize - m0], &pf);
         }
         let (p0, p1) = (off(m0), off(m1));
         let mut sink =
             Sink { acc: Some(seg.acc), store: seg.store, base: m0 as u32, end: m1 as u32 };
-        lanes::linear_pairs(
-            inp.law,
-            inp.kin,
-            &inp.pairs[p0..p1],
-            seg.xi,
-            inp.half,
-            inp.len,
-            inp.dt_hist,
-            inp.num,
-            &mut sink,
-        );
+        lanes::linear_pairs(&inp.kernel, &inp.pairs[p0..p1], seg.xi, &mut sink);
     });
 }
 

@@ -482,9 +482,8 @@ impl Dem {
                 end: u32::MAX,
             };
             if let Some(l) = &linear {
-                lanes::linear_pairs(
-                    l, kin, pairs, &mut cs.xi, &half, &len, dt_hist, band, &mut sink,
-                );
+                let kn = lanes::Kernel { law: l, kin, half, len, dt_hist, num: band };
+                lanes::linear_pairs(&kn, pairs, &mut cs.xi, &mut sink);
             } else {
                 for (k, (&pr, xi)) in pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
                     sink.put_touching(pr, k, &pair(pr[0] as usize, pr[1] as usize, xi));
@@ -498,14 +497,9 @@ impl Dem {
                 cs.acc.fill([0.0; 6]);
             }
             let inp = segments::Inputs {
-                law: l,
-                kin,
+                kernel: lanes::Kernel { law: l, kin, half, len, dt_hist, num: band },
                 pairs: &cs.pairs,
                 first_off: &cs.first_off,
-                half: &half,
-                len: &len,
-                dt_hist,
-                num: band,
             };
             let store = if store_pairs { Some(&mut cs.pair_out[..]) } else { None };
             let threads = rayon::current_num_threads();
