@@ -188,6 +188,9 @@ pub fn setup_from_scene(
         fp.integrator = fluid::Integrator::Ab2;
         fp.viscous_number = fp.integrator.viscous_number();
     }
+    if s.fluid.viscous == crate::scene::types::FluidViscous::CrankNicolson {
+        fp.viscous = fluid::ViscousTreatment::CrankNicolson;
+    }
     if s.physics.turbulence {
         fp.smagorinsky = Some(Smagorinsky {
             cs: s.fluid.les.smagorinsky_cs,

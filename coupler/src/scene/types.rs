@@ -189,6 +189,12 @@ pub struct Fluid {
     /// it needs `coupling.cfl ≤ 0.5`; its explicit diffusion is stable to a viscous number of
     /// 1/12, so the step uses 0.08 instead of RK3's 0.15). Default: "rk3".
     pub integrator: FluidIntegrator,
+    /// Treatment of the molecular viscous term: "explicit" (the step obeys the diffusion
+    /// limit, Δt ≤ 0.15 Δ²/ν with RK3) or "crank_nicolson" (implicit in every stage, three
+    /// Helmholtz solves with the pressure's transforms; no viscous step limit, the SGS part
+    /// stays explicit). Crank–Nicolson pays where ν is large or Δ small, as in the Ten Cate
+    /// cases. Default: "explicit".
+    pub viscous: FluidViscous,
 }
 
 impl Default for Fluid {
@@ -198,8 +204,19 @@ impl Default for Fluid {
             viscosity_pa_s: 1.0e-3,
             les: Les::default(),
             integrator: FluidIntegrator::Rk3,
+            viscous: FluidViscous::Explicit,
         }
     }
+}
+
+/// Treatment of the fluid's molecular viscous term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FluidViscous {
+    /// Explicit, with the diffusion step limit.
+    Explicit,
+    /// Crank–Nicolson (implicit), no viscous step limit.
+    CrankNicolson,
 }
 
 /// Time integrator of the fluid's momentum equation.
