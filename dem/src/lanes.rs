@@ -35,7 +35,7 @@ pub(crate) struct Kernel<'a> {
 }
 
 /// Where pair forces go, in pair order: summed per particle (−f and ta on the first, +f and tb
-/// on the second; pairs out of contact skipped) and/or stored per pair.
+/// on the second) and/or stored per pair.
 pub(crate) struct Sink<'a> {
     /// Per-particle sums (force, torque), or none.
     pub acc: Option<&'a mut [[f64; 6]]>,
@@ -529,23 +529,22 @@ mod avx {
         xi: &mut [Vec3],
         out: &mut Sink,
     ) {
-        let n4 = pairs.len() / L * L;
+        let n_full = pairs.len() / L * L;
         for (c, (prs, xs)) in
-            pairs[..n4].chunks_exact(L).zip(xi[..n4].chunks_exact_mut(L)).enumerate()
+            pairs[..n_full].chunks_exact(L).zip(xi[..n_full].chunks_exact_mut(L)).enumerate()
         {
             let pf = batch(t, kn, prs, xs);
             for (k, f) in pf.iter().enumerate() {
                 out.put(prs[k], c * L + k, f);
             }
         }
-        let (prs, xs) = (&pairs[n4..], &mut xi[n4..]);
-        super::pairs_scalar(kn, n4, prs, xs, out);
+        let (prs, xs) = (&pairs[n_full..], &mut xi[n_full..]);
+        super::pairs_scalar(kn, n_full, prs, xs, out);
     }
 }
 
-/// The linear-law forces of `pairs` (with springs `xi`), handed to `out(k, force)` in pair
-/// order: eight at a time on AVX2 where this CPU has it, else one at a time; the same bits
-/// either way.
+/// The linear-law forces of `pairs` (with springs `xi`), handed to `out` in pair order: eight
+/// at a time on AVX2 where this CPU has it, else one at a time; the same bits either way.
 pub(crate) fn linear_pairs(kn: &Kernel, pairs: &[[u32; 2]], xi: &mut [Vec3], out: &mut Sink) {
     debug_assert_eq!(pairs.len(), xi.len());
     #[cfg(target_arch = "x86_64")]

@@ -323,9 +323,10 @@ impl Dem {
                     if rotation {
                         let t = if ext_t.is_empty() { Vec3::zeros() } else { ext_t[i] };
                         let ball = shape[i].is_ball();
-                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt, 0.5 * dt / inertia[i].x);
+                        let (h, h_i) = (0.5 * dt, 0.5 * dt / inertia[i].x);
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, h, h_i);
                         qs[k] = rotate(&qs[k], &ws[k], dt);
-                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, 0.5 * dt, 0.5 * dt / inertia[i].x);
+                        ws[k] = kick_omega(&ws[k], &t, &inertia[i], &qs[k], ball, h, h_i);
                     } else {
                         qs[k] = rotate(&qs[k], &ws[k], dt);
                     }
@@ -469,41 +470,37 @@ impl Dem {
                 forces::convex_pair(law, d, &ba, &bb, xi, dt_hist, band)
             }
         };
-        // One chunk of pairs or one thread: the plain loop (see `over_chunks`).
-        if rayon::current_num_threads() == 1 || cs.pairs.len() <= CHUNK {
+        // Summed straight away: one thread or one chunk of pairs (the plain loop, see
+        // `over_chunks`), or balls under the linear law on any number (`segments.rs`).
+        let threads = rayon::current_num_threads();
+        let one_loop = threads == 1 || cs.pairs.len() <= CHUNK;
+        if one_loop || linear.is_some() {
             if !cs.acc_zero {
                 cs.acc.fill([0.0; 6]);
             }
-            let pairs = &cs.pairs;
-            let mut sink = lanes::Sink {
-                acc: Some(&mut cs.acc[..]),
-                store: if store_pairs { Some(&mut cs.pair_out[..]) } else { None },
-                base: 0,
-                end: u32::MAX,
-            };
-            if let Some(l) = &linear {
-                let kn = lanes::Kernel { law: l, kin, half, len, dt_hist, num: band };
-                lanes::linear_pairs(&kn, pairs, &mut cs.xi, &mut sink);
-            } else {
-                for (k, (&pr, xi)) in pairs.iter().zip(cs.xi.iter_mut()).enumerate() {
-                    sink.put_touching(pr, k, &pair(pr[0] as usize, pr[1] as usize, xi));
+            let store = if store_pairs { Some(&mut cs.pair_out[..]) } else { None };
+            let (pairs, acc, xi) = (&cs.pairs, &mut cs.acc[..], &mut cs.xi[..]);
+            match (&linear, one_loop) {
+                (Some(l), true) => {
+                    let kn = lanes::Kernel { law: l, kin, half, len, dt_hist, num: band };
+                    let mut sink = lanes::Sink { acc: Some(acc), store, base: 0, end: u32::MAX };
+                    lanes::linear_pairs(&kn, pairs, xi, &mut sink);
+                }
+                (Some(l), false) => {
+                    let inp = segments::Inputs {
+                        kernel: lanes::Kernel { law: l, kin, half, len, dt_hist, num: band },
+                        pairs,
+                        first_off: &cs.first_off,
+                    };
+                    segments::sum_pairs(inp, xi, acc, store, &mut cs.segments, threads);
+                }
+                (None, _) => {
+                    let mut sink = lanes::Sink { acc: Some(acc), store, base: 0, end: u32::MAX };
+                    for (k, (&pr, x)) in pairs.iter().zip(xi.iter_mut()).enumerate() {
+                        sink.put_touching(pr, k, &pair(pr[0] as usize, pr[1] as usize, x));
+                    }
                 }
             }
-            cs.acc_zero = false;
-            return true;
-        }
-        if let Some(l) = &linear {
-            if !cs.acc_zero {
-                cs.acc.fill([0.0; 6]);
-            }
-            let inp = segments::Inputs {
-                kernel: lanes::Kernel { law: l, kin, half, len, dt_hist, num: band },
-                pairs: &cs.pairs,
-                first_off: &cs.first_off,
-            };
-            let store = if store_pairs { Some(&mut cs.pair_out[..]) } else { None };
-            let threads = rayon::current_num_threads();
-            segments::sum_pairs(inp, &mut cs.xi, &mut cs.acc, store, &mut cs.segments, threads);
             cs.acc_zero = false;
             return true;
         }
