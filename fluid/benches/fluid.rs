@@ -200,51 +200,30 @@ fn system_only() -> bool {
     *SYSTEM_ONLY.get_or_init(|| std::env::var_os("FLUID_BENCH_SYSTEM_ALLOC").is_some())
 }
 
+impl Switchable {
+    /// The allocator in use.
+    fn pick(&self) -> &dyn std::alloc::GlobalAlloc {
+        if SYSTEM_ONLY.get() == Some(&true) { &std::alloc::System } else { &self.0 }
+    }
+}
+
 #[allow(unsafe_code)]
 // SAFETY: forwards to one of two allocators; which one is fixed before any large block is
 // served (`system_only` is decided at the start of `main`), and the staggered allocator
 // serves small blocks through `System` itself, so a block is always freed by the allocator
-// that made it.
+// that made it. Each method forwards the caller's contract unchanged.
 unsafe impl std::alloc::GlobalAlloc for Switchable {
     unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
-        // SAFETY: the caller's contract, forwarded.
-        unsafe {
-            if SYSTEM_ONLY.get() == Some(&true) {
-                std::alloc::System.alloc(l)
-            } else {
-                self.0.alloc(l)
-            }
-        }
+        unsafe { self.pick().alloc(l) }
     }
     unsafe fn alloc_zeroed(&self, l: std::alloc::Layout) -> *mut u8 {
-        // SAFETY: as `alloc`.
-        unsafe {
-            if SYSTEM_ONLY.get() == Some(&true) {
-                std::alloc::System.alloc_zeroed(l)
-            } else {
-                self.0.alloc_zeroed(l)
-            }
-        }
+        unsafe { self.pick().alloc_zeroed(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
-        // SAFETY: as `alloc`.
-        unsafe {
-            if SYSTEM_ONLY.get() == Some(&true) {
-                std::alloc::System.dealloc(p, l)
-            } else {
-                self.0.dealloc(p, l)
-            }
-        }
+        unsafe { self.pick().dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
-        // SAFETY: as `alloc`.
-        unsafe {
-            if SYSTEM_ONLY.get() == Some(&true) {
-                std::alloc::System.realloc(p, l, n)
-            } else {
-                self.0.realloc(p, l, n)
-            }
-        }
+        unsafe { self.pick().realloc(p, l, n) }
     }
 }
 

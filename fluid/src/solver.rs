@@ -245,43 +245,45 @@ impl FluidSolver {
         let mut diag = StepDiagnostics::default();
         let density = self.check_inputs(state, Some(force), dt_s)?;
         diag.variable_density = density.variable;
-        if self.params.integrator == Integrator::Ab2 {
-            return self.step_ab2(state, force, dt_s, density, diag, tm, t0);
-        }
-        self.begin_acceleration(state, dt_s);
-        let stages: &[(f64, f64, f64, f64)] = match self.params.integrator {
-            Integrator::Rk3 => &RK3,
-            Integrator::Euler | Integrator::Ab2 => &EULER,
+        // The weight of C(uⁿ) still to add to Dũ/Dt when the step is finished.
+        let conv_end = if self.params.integrator == Integrator::Ab2 {
+            self.stages_ab2(state, force, dt_s, density, &mut diag, &mut tm)?
+        } else {
+            self.begin_acceleration(state, dt_s);
+            let stages: &[(f64, f64, f64, f64)] = match self.params.integrator {
+                Integrator::Rk3 => &RK3,
+                Integrator::Euler | Integrator::Ab2 => &EULER,
+            };
+            for &(gamma, zeta, c, conv_w) in stages {
+                let coef = Coefficients { t: state.t_s + c * dt_s, conv_w, gamma, zeta, dt: dt_s };
+                self.stage(state, force, coef, false, density, &mut diag, &mut tm)?;
+                std::mem::swap(&mut self.h, &mut self.h_prev);
+            }
+            0.0
         };
-        for &(gamma, zeta, c, conv_w) in stages {
-            let coef = Coefficients { t: state.t_s + c * dt_s, conv_w, gamma, zeta, dt: dt_s };
-            self.stage(state, force, coef, false, density, &mut diag, &mut tm)?;
-            std::mem::swap(&mut self.h, &mut self.h_prev);
-        }
         state.t_s += dt_s;
         let t = Instant::now();
-        self.finish(state, dt_s, &mut diag, Some(0.0))?;
+        self.finish(state, dt_s, &mut diag, Some(conv_end))?;
         tm.diagnostics_s = t.elapsed().as_secs_f64();
         tm.total_s = t0.elapsed().as_secs_f64();
         diag.timings = tm;
         Ok(diag)
     }
 
-    /// One AB2 step: the same stages as one Runge–Kutta stage, with the previous step's H and
-    /// convective term from `state.ab2` (the first step, with no history, is forward Euler).
-    /// A step that fails in the projection leaves the history half-updated (and the velocity
-    /// unusable): restore the state from a copy before retrying.
-    #[allow(clippy::too_many_arguments)]
-    fn step_ab2(
+    /// The stage of one AB2 step: the same as one Runge–Kutta stage, with the previous step's
+    /// H and convective term from `state.ab2` (the first step, with no history, is forward
+    /// Euler); returns β₀, the weight of C(uⁿ) in Dũ/Dt. A step that fails in the projection
+    /// leaves the history half-updated (and the velocity unusable): restore the state from a
+    /// copy before retrying.
+    fn stages_ab2(
         &mut self,
         state: &mut FluidState,
         force: &ForceField,
         dt_s: f64,
         density: Density,
-        mut diag: StepDiagnostics,
-        mut tm: StageTimings,
-        t0: Instant,
-    ) -> Result<StepDiagnostics, FluidError> {
+        diag: &mut StepDiagnostics,
+        tm: &mut StageTimings,
+    ) -> Result<f64, FluidError> {
         let hist = state.ab2.get_or_insert_with(|| Ab2History {
             rhs_m_s2: FaceField::zeros(&self.grid),
             convection_m_s2: FaceField::zeros(&self.grid),
@@ -296,18 +298,12 @@ impl FluidSolver {
         // Dũ/Dt starts as −uⁿ/Δt + β₁C(uⁿ⁻¹); the history's convection then collects C(uⁿ).
         self.begin_acceleration_ab2(state, dt_s, beta1);
         let coef = Coefficients { t: state.t_s, conv_w: 1.0, gamma: beta0, zeta: beta1, dt: dt_s };
-        self.stage(state, force, coef, true, density, &mut diag, &mut tm)?;
+        self.stage(state, force, coef, true, density, diag, tm)?;
         if let Some(hist) = state.ab2.as_mut() {
             std::mem::swap(&mut self.h, &mut hist.rhs_m_s2);
             hist.dt_s = dt_s;
         }
-        state.t_s += dt_s;
-        let t = Instant::now();
-        self.finish(state, dt_s, &mut diag, Some(beta0))?;
-        tm.diagnostics_s = t.elapsed().as_secs_f64();
-        tm.total_s = t0.elapsed().as_secs_f64();
-        diag.timings = tm;
-        Ok(diag)
+        Ok(beta0)
     }
 
     /// One stage: ghosts and SGS viscosity, momentum and predictor, projection with the
