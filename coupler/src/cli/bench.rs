@@ -55,6 +55,9 @@ pub struct TransportCase {
     /// Recording cases: time the recorder held messages back while the fluid's parallel
     /// advance ran, s (last repeat).
     pub recorder_deferred_s: Option<f64>,
+    /// Recording cases: the recorder thread's CPU time in each repeat, s (empty elsewhere, and
+    /// where the platform does not report it).
+    pub recorder_cpu_s: Vec<f64>,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -122,6 +125,7 @@ pub(super) fn transport(o: &TransportOptions, json: bool) -> Result<Outcome, Cou
     let mut step_counts = vec![0; cases.len()];
     let mut recorders = vec![None; cases.len()];
     let mut cpus = vec![Vec::new(); cases.len()];
+    let mut recorder_cpus = vec![Vec::new(); cases.len()];
     // Interleave the repeats so a drift in the machine's load hits every case alike.
     for r in 0..repeats.max(1) {
         for (c, (name, mode, record, _)) in cases.iter().enumerate() {
@@ -153,6 +157,9 @@ pub(super) fn transport(o: &TransportOptions, json: bool) -> Result<Outcome, Cou
             cpus[c].push(cpu.unwrap_or(f64::NAN));
             step_counts[c] = summary.steps;
             recorders[c] = summary.recorder.clone();
+            if let Some(cpu) = summary.recorder.as_ref().and_then(|r| r.cpu_s) {
+                recorder_cpus[c].push(cpu);
+            }
             let _ = std::fs::remove_dir_all(&out);
         }
     }
@@ -182,6 +189,7 @@ pub(super) fn transport(o: &TransportOptions, json: bool) -> Result<Outcome, Cou
                     .map(|r| r.writer.encode_s + r.writer.write_s),
                 recorder_blocked_s: recorders[c].as_ref().map(|r| r.send_blocked_s),
                 recorder_deferred_s: recorders[c].as_ref().map(|r| r.deferred_s),
+                recorder_cpu_s: recorder_cpus[c].clone(),
             }
         })
         .collect();
@@ -226,6 +234,22 @@ pub(super) fn transport(o: &TransportOptions, json: bool) -> Result<Outcome, Cou
                      serial stages {deferred:.2} s, run blocked on it {blocked:.2} s (last repeat)",
                     "",
                     c.compression.as_deref().unwrap_or("-")
+                );
+            }
+            if !c.recorder_cpu_s.is_empty() {
+                let share: Vec<String> = c
+                    .recorder_cpu_s
+                    .iter()
+                    .zip(&c.cpu_s)
+                    .map(|(r, all)| format!("{:.1}", 100.0 * r / all))
+                    .collect();
+                println!(
+                    "{:<14} recorder thread CPU: median {:.2} s per repeat, {:.2} ms per step; \
+                     share of the run's CPU per repeat (%): {}",
+                    "",
+                    median(&c.recorder_cpu_s),
+                    1e3 * median(&c.recorder_cpu_s) / c.steps.max(1) as f64,
+                    share.join(" ")
                 );
             }
         }

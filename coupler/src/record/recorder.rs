@@ -62,6 +62,12 @@ pub struct RecorderReport {
     /// Wall time the recorder held messages back while a busy stage ran ([`busy_stage`]), s.
     #[serde(default)]
     pub deferred_s: f64,
+    /// CPU time (user + system) of the recorder thread over the whole log, s: what recording
+    /// costs the cores, unlike `encode_s` and the writer's `write_s`, which are wall times and
+    /// grow while the low-priority thread waits for a core. `None` where the platform does not
+    /// tell (Linux does).
+    #[serde(default)]
+    pub cpu_s: Option<f64>,
     /// The writer's counts (messages, bytes, file size, flushes, write time).
     pub writer: WriterStats,
 }
@@ -174,6 +180,17 @@ fn lower_priority() {
     }
 }
 
+/// CPU time the calling thread has used so far, s.
+fn thread_cpu_s() -> Option<f64> {
+    #[cfg(target_os = "linux")]
+    {
+        let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+        Some(t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9)
+    }
+    #[cfg(not(target_os = "linux"))]
+    None
+}
+
 /// A cloneable handle the coupling threads use to send messages to the recorder.
 #[derive(Clone)]
 pub struct RecorderSender {
@@ -272,7 +289,11 @@ impl Recorder {
             .name("cosim-recorder".to_string())
             .spawn(move || {
                 lower_priority();
-                run(writer, rx, give_back, policy, thread_shared)
+                let mut report = run(writer, rx, give_back, policy, thread_shared);
+                if let Ok(r) = &mut report {
+                    r.cpu_s = thread_cpu_s();
+                }
+                report
             })
             .map_err(|e| CouplerError::Record {
                 path: path.display().to_string(),

@@ -11,8 +11,7 @@ use std::cell::{Cell, RefCell};
 use std::fmt;
 use std::io::Write as _;
 
-use base64::Engine as _;
-use base64::engine::general_purpose::STANDARD;
+use base64_simd::STANDARD;
 use schemars::{JsonSchema, Schema, SchemaGenerator, json_schema};
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -217,12 +216,7 @@ fn assemble(
             )));
         }
         out.extend_from_slice(&skeleton[from..=m.at]);
-        let start = out.len();
-        out.resize(start + m.len.div_ceil(3) * 4, 0);
-        let n = STANDARD
-            .encode_slice(&blob[m.offset..m.offset + m.len], &mut out[start..])
-            .map_err(serde::ser::Error::custom)?;
-        out.truncate(start + n);
+        STANDARD.encode_append(&blob[m.offset..m.offset + m.len], out);
         from = m.at + 1;
     }
     out.extend_from_slice(&skeleton[from..]);
@@ -337,7 +331,7 @@ fn with_base64<T: LeElement, R>(values: &[T], f: impl FnOnce(&str) -> R) -> R {
             bytes.clear();
             put_all_le(values, &mut bytes);
             text.clear();
-            STANDARD.encode_string(&*bytes, &mut text);
+            STANDARD.encode_append(&*bytes, &mut *text);
             f(&text)
         })
     })
@@ -349,7 +343,7 @@ pub fn decode_base64_into<T: LeElement>(text: &str, out: &mut Vec<T>) -> Result<
         let mut bytes = bytes.borrow_mut();
         bytes.clear();
         STANDARD
-            .decode_vec(text.as_bytes(), &mut bytes)
+            .decode_append(text.as_bytes(), &mut *bytes)
             .map_err(|e| format!("invalid base64 for a {} array: {e}", T::NAME))?;
         if bytes.len() % T::SIZE != 0 {
             return Err(format!(
