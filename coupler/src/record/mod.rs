@@ -9,6 +9,8 @@
 //! - [`StreamWriter`] / [`StreamReader`]: the same messages as an unchunked MCAP stream over a
 //!   pipe (the process-mode wire format; the captured traffic is itself a log).
 
+#[cfg(target_os = "linux")]
+mod direct;
 pub mod policy;
 pub mod reader;
 pub mod recorder;

@@ -44,6 +44,9 @@ pub struct LogOptions {
     pub flush_interval_s: f64,
     /// How chunks are compressed. Default `zstd:-3` (see [`LogCompression`]).
     pub compression: LogCompression,
+    /// Write the file with `O_DIRECT`, past the page cache, where the file system allows it
+    /// (on Linux; tmpfs does not, and then the writes are buffered). Default true.
+    pub direct_io: bool,
 }
 
 /// How the log's chunks are compressed: `"zstd:LEVEL"` (`"zstd"` is level 1), `"lz4"` or
@@ -159,6 +162,7 @@ impl Default for LogOptions {
             flush_every_steps: 10,
             flush_interval_s: 1.0,
             compression: LogCompression::default(),
+            direct_io: true,
         }
     }
 }
@@ -213,28 +217,57 @@ pub struct WriterStats {
     pub per_topic: BTreeMap<String, u64>,
 }
 
+/// Where the log's bytes go: through the page cache, or straight to the device.
+enum FileSink {
+    Buffered(BufWriter<File>),
+    #[cfg(target_os = "linux")]
+    Direct(super::direct::DirectFile),
+}
+
 /// A `Write + Seek` that counts the bytes reaching the file.
 struct CountingFile {
-    inner: BufWriter<File>,
+    inner: FileSink,
     position: Arc<AtomicU64>,
 }
 
 impl Write for CountingFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
+        let n = match &mut self.inner {
+            FileSink::Buffered(f) => f.write(buf)?,
+            #[cfg(target_os = "linux")]
+            FileSink::Direct(f) => f.write(buf)?,
+        };
         self.position.fetch_add(n as u64, Ordering::Relaxed);
         Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        // To the operating system, not to the disk (no fsync): a killed process loses nothing
-        // that was flushed, and a step does not wait for the disk.
-        self.inner.flush()
+        // To the operating system, or with direct writes to the device (no fsync): a killed
+        // process loses nothing that was flushed.
+        match &mut self.inner {
+            FileSink::Buffered(f) => f.flush(),
+            #[cfg(target_os = "linux")]
+            FileSink::Direct(f) => f.flush(),
+        }
     }
 }
 
 impl Seek for CountingFile {
     fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
-        let p = self.inner.seek(pos)?;
+        let p = match &mut self.inner {
+            FileSink::Buffered(f) => f.seek(pos)?,
+            // The log is written front to back (mcap's seeking is off); only asking for the
+            // position is allowed.
+            #[cfg(target_os = "linux")]
+            FileSink::Direct(_) => match pos {
+                SeekFrom::Current(0) => self.position.load(Ordering::Relaxed),
+                _ => {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::Unsupported,
+                        "the log is written front to back",
+                    ));
+                }
+            },
+        };
         self.position.store(p, Ordering::Relaxed);
         Ok(p)
     }
@@ -285,16 +318,29 @@ impl LogWriter {
     ) -> Result<LogWriter, CouplerError> {
         let err =
             |detail: String| CouplerError::Record { path: path.display().to_string(), detail };
-        let file = File::create(path).map_err(|e| {
+        let cannot_create = |e: std::io::Error| {
             err(format!(
                 "cannot create the file: {e} (check that the directory exists and is writable)"
             ))
-        })?;
-        let position = Arc::new(AtomicU64::new(0));
-        let sink = CountingFile {
-            inner: BufWriter::with_capacity(1 << 20, file),
-            position: position.clone(),
         };
+        #[cfg(target_os = "linux")]
+        let direct = if options.direct_io {
+            super::direct::DirectFile::open(path).map_err(cannot_create)?
+        } else {
+            None
+        };
+        #[cfg(not(target_os = "linux"))]
+        let direct: Option<()> = None;
+        let inner = match direct {
+            #[cfg(target_os = "linux")]
+            Some(d) => FileSink::Direct(d),
+            _ => FileSink::Buffered(BufWriter::with_capacity(
+                1 << 20,
+                File::create(path).map_err(cannot_create)?,
+            )),
+        };
+        let position = Arc::new(AtomicU64::new(0));
+        let sink = CountingFile { inner, position: position.clone() };
         let mcap = options
             .compression
             .apply(mcap::WriteOptions::new())

@@ -1,0 +1,145 @@
+//! The log file written past the page cache (`O_DIRECT`), from an aligned buffer of whole blocks.
+//!
+//! A buffered write copies the log into the page cache, and that copy was 30 % of the recorder
+//! thread's CPU time on the quick scene (`perf`, README "Process mode"). Here the bytes collect
+//! in a block-aligned buffer, and whole blocks go straight to the device. A flush also writes
+//! the partly filled last block, padded with zeros, then cuts the file back to its true length,
+//! so that a reader (or a run killed right after) sees exactly the bytes written so far. The
+//! block stays in the buffer, and the next write of it replaces it on the disk. Where the file
+//! system refuses `O_DIRECT` (tmpfs), [`DirectFile::open`] returns `None` and the caller falls
+//! back to buffered writes.
+
+use std::fs::File;
+use std::io::Write;
+use std::os::unix::fs::{FileExt as _, OpenOptionsExt as _};
+use std::path::Path;
+
+/// Block size and alignment of the direct writes, bytes (the largest logical block size of
+/// common devices; a multiple of every smaller one).
+const BLOCK: usize = 4096;
+/// Bytes collected before they are written (a multiple of [`BLOCK`]).
+const REGION: usize = 4 << 20;
+
+/// A log file opened with `O_DIRECT` (see the module docs).
+pub(crate) struct DirectFile {
+    file: File,
+    /// Storage: the region is `buf[start..start + REGION]`, block-aligned in memory.
+    buf: Vec<u8>,
+    start: usize,
+    /// File offset of the region's first byte (a multiple of [`BLOCK`]).
+    base: u64,
+    /// Bytes of the region holding data.
+    len: usize,
+}
+
+impl DirectFile {
+    /// Creates (truncates) `path` for direct writes; `None` where the file system or the
+    /// platform does not allow them, and an error where the file cannot be created at all.
+    pub(crate) fn open(path: &Path) -> std::io::Result<Option<DirectFile>> {
+        let flags = rustix::fs::OFlags::DIRECT.bits() as i32;
+        let file = match std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .custom_flags(flags)
+            .open(path)
+        {
+            Ok(f) => f,
+            Err(e) if e.raw_os_error() == Some(rustix::io::Errno::INVAL.raw_os_error()) => {
+                return Ok(None);
+            }
+            Err(e) => return Err(e),
+        };
+        let buf = vec![0u8; REGION + BLOCK];
+        let start = buf.as_ptr().align_offset(BLOCK);
+        let d = DirectFile { file, buf, start, base: 0, len: 0 };
+        // Some file systems take the flag and refuse the first write: try one block now.
+        match d.file.write_all_at(d.region(BLOCK), 0).and_then(|()| d.file.set_len(0)) {
+            Ok(()) => Ok(Some(d)),
+            Err(e) if e.raw_os_error() == Some(rustix::io::Errno::INVAL.raw_os_error()) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    fn region(&self, n: usize) -> &[u8] {
+        &self.buf[self.start..self.start + n]
+    }
+
+    /// Writes the whole blocks of the region and keeps the partial last one at its start.
+    fn write_blocks(&mut self) -> std::io::Result<()> {
+        let whole = self.len / BLOCK * BLOCK;
+        if whole == 0 {
+            return Ok(());
+        }
+        self.file.write_all_at(self.region(whole), self.base)?;
+        let (s, rest) = (self.start, self.len - whole);
+        self.buf.copy_within(s + whole..s + self.len, s);
+        self.base += whole as u64;
+        self.len = rest;
+        Ok(())
+    }
+}
+
+impl Write for DirectFile {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        let n = data.len().min(REGION - self.len);
+        let at = self.start + self.len;
+        self.buf[at..at + n].copy_from_slice(&data[..n]);
+        self.len += n;
+        if self.len == REGION {
+            self.write_blocks()?;
+        }
+        Ok(n)
+    }
+
+    /// Everything written so far reaches the file, which then has exactly that length.
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.write_blocks()?;
+        if self.len > 0 {
+            let (s, l) = (self.start, self.len);
+            self.buf[s + l..s + BLOCK].fill(0);
+            self.file.write_all_at(self.region(BLOCK), self.base)?;
+            self.file.set_len(self.base + self.len as u64)?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for DirectFile {
+    fn drop(&mut self) {
+        let _ = self.flush();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_file_holds_exactly_what_was_written_after_every_flush() {
+        let dir = std::env::temp_dir().join(format!("cosim-direct-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("log.bin");
+        let Some(mut f) = DirectFile::open(&path).expect("open") else {
+            eprintln!("O_DIRECT is not available on {}; nothing to test", dir.display());
+            return;
+        };
+        let mut expect = Vec::new();
+        // Odd sizes around the block and the region: tails, whole blocks, region spills.
+        for (i, n) in [1usize, 4095, 4097, 3, REGION - 5, 10, 2 * REGION + 7, 0, 12345]
+            .into_iter()
+            .enumerate()
+        {
+            let data: Vec<u8> = (0..n).map(|k| (k * 31 + i * 7) as u8).collect();
+            f.write_all(&data).expect("write");
+            expect.extend_from_slice(&data);
+            if i % 2 == 1 {
+                f.flush().expect("flush");
+                assert_eq!(std::fs::read(&path).expect("read"), expect, "after write {i}");
+            }
+        }
+        drop(f);
+        assert_eq!(std::fs::read(&path).expect("read"), expect, "after drop");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
