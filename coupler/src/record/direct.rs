@@ -4,10 +4,12 @@
 //! thread's CPU time on the quick scene (`perf`, README "Process mode"). Here the bytes collect
 //! in a block-aligned buffer, and whole blocks go straight to the device. A flush also writes
 //! the partly filled last block, padded with zeros, then cuts the file back to its true length,
-//! so that a reader (or a run killed right after) sees exactly the bytes written so far. The
-//! block stays in the buffer, and the next write of it replaces it on the disk. Where the file
-//! system refuses `O_DIRECT` (tmpfs), [`DirectFile::open`] returns `None` and the caller falls
-//! back to buffered writes.
+//! so that a reader (or a run killed right after) sees exactly the bytes written so far; a run
+//! killed between those two calls leaves up to one block of zeros at the end, which the log
+//! reader reports as a damaged tail after the last whole record. The block stays in the buffer,
+//! and the next write of it replaces it on the disk. Where the file system refuses `O_DIRECT`,
+//! [`DirectFile::open`] returns `None` and the caller falls back to buffered writes (tmpfs
+//! takes the flag since Linux 6.6, and still goes through memory).
 
 use std::fs::File;
 use std::io::Write;
@@ -45,13 +47,14 @@ impl DirectFile {
             .open(path)
         {
             Ok(f) => f,
-            Err(e) if e.raw_os_error() == Some(rustix::io::Errno::INVAL.raw_os_error()) => {
-                return Ok(None);
-            }
+            Err(e) if refused(&e) => return Ok(None),
             Err(e) => return Err(e),
         };
         let buf = vec![0u8; REGION + BLOCK];
         let start = buf.as_ptr().align_offset(BLOCK);
+        if start >= BLOCK {
+            return Ok(None);
+        }
         let d = DirectFile { file, buf, start, base: 0, len: 0 };
         // Some file systems take the flag and refuse the first write: try one block now.
         match d.file.write_all_at(d.region(BLOCK), 0).and_then(|()| d.file.set_len(0)) {
@@ -61,6 +64,7 @@ impl DirectFile {
         }
     }
 
+    /// The first `n` bytes of the region.
     fn region(&self, n: usize) -> &[u8] {
         &self.buf[self.start..self.start + n]
     }
@@ -80,15 +84,23 @@ impl DirectFile {
     }
 }
 
+/// Whether an error says the file system does not do direct I/O (rather than a real failure).
+fn refused(e: &std::io::Error) -> bool {
+    let code = e.raw_os_error();
+    code == Some(rustix::io::Errno::INVAL.raw_os_error())
+        || code == Some(rustix::io::Errno::OPNOTSUPP.raw_os_error())
+}
+
 impl Write for DirectFile {
     fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        // A full region goes out before new bytes are taken, so an error takes none of them.
+        if self.len == REGION {
+            self.write_blocks()?;
+        }
         let n = data.len().min(REGION - self.len);
         let at = self.start + self.len;
         self.buf[at..at + n].copy_from_slice(&data[..n]);
         self.len += n;
-        if self.len == REGION {
-            self.write_blocks()?;
-        }
         Ok(n)
     }
 

@@ -45,7 +45,8 @@ pub struct LogOptions {
     /// How chunks are compressed. Default `zstd:-3` (see [`LogCompression`]).
     pub compression: LogCompression,
     /// Write the file with `O_DIRECT`, past the page cache, where the file system allows it
-    /// (on Linux; tmpfs does not, and then the writes are buffered). Default true.
+    /// (on Linux; elsewhere, or where the file system refuses, the writes are buffered). Direct
+    /// writes wait for the device, on the recorder thread. Default true.
     pub direct_io: bool,
 }
 
