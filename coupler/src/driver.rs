@@ -481,6 +481,7 @@ pub fn run(
         let policy = crate::backend::build::record_policy(&s.recording);
         let log = crate::record::LogOptions {
             compression: s.recording.compression,
+            direct_io: s.recording.direct_io,
             ..Default::default()
         };
         let options = RecorderOptions { policy, log, ..Default::default() };

@@ -9,7 +9,9 @@
 //! recorded loads; a log recorded with policy every_n, a log without the particles attachment,
 //! a missing file and an invalid replacement scene are refused (exit 2, with the fix); a
 //! truncated log replays its complete steps (exit 0, said); a copy of the log with one message
-//! or one whole step left out is refused, naming the step and what is missing (exit 2).
+//! or one whole step left out is refused, naming the step and what is missing (exit 2); the
+//! same run written with `recording.direct_io = false` (through the page cache) compares equal
+//! to the default log (`cosim diff` exit 0).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -401,6 +403,18 @@ fn copy_without(name: &str, drop: impl Fn(u64, &Message) -> bool) -> PathBuf {
     }
     w.finish().expect("finish");
     path
+}
+
+#[test]
+fn a_log_written_through_the_page_cache_is_the_same_log() {
+    let buffered = run_scene(
+        "buffered",
+        &SCENE.replace("policy = \"all\"", "policy = \"all\"\ndirect_io = false"),
+    );
+    // Every message is compared; the scene attachments differ by the one line only.
+    let (code, out, err) = cosim(&["diff", s(&buffered), s(log())]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.contains("the scenes differ (first at line 70"), "{out}");
 }
 
 #[test]

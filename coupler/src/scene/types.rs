@@ -504,6 +504,10 @@ pub struct Recording {
     /// negative levels are faster and larger), "lz4" or "none". Default: "zstd:-3" (faster
     /// than level 1 for 40 % more bytes; README, "Process mode").
     pub compression: crate::record::LogCompression,
+    /// Write the log past the page cache (`O_DIRECT`) where the file system allows it, which
+    /// saves the recorder the kernel's copy (a fifth of its CPU time on this project's VM);
+    /// the writes then wait for the device. Set false on slow or network storage. Default: true.
+    pub direct_io: bool,
 }
 
 impl Default for Recording {
@@ -514,6 +518,7 @@ impl Default for Recording {
             flight_steps: 100,
             foxglove_every: 0,
             compression: crate::record::LogCompression::default(),
+            direct_io: true,
         }
     }
 }
