@@ -89,5 +89,5 @@ pub use error::DemError;
 pub use neighbor::ContactHistory;
 pub use particles::{Particles, Quat, Vec3};
 pub use shape::{ConvexShape, ShapeHandle, ShapeTable};
-pub use solver::{AdvanceReport, Dem, DemParams, PARALLEL_MIN_PARTICLES};
+pub use solver::{AdvanceReport, Dem, DemParams};
 pub use world::{Gravity, Wall, World};

@@ -15,13 +15,6 @@ use crate::{lanes, segments};
 /// Particles per parallel work item (fixed, so results never depend on the thread count).
 const CHUNK: usize = 512;
 
-/// Particles from which the passes of a sub-step run on the rayon pool; below, every pass runs
-/// as on one thread, whatever the pool size (the results are the same bits either way). On 2 threads of the AMD EPYC VM (22 Dec 2026,
-/// `seed_bed_steps` of the seed bed, linear law, 4.2 pairs per particle) a sub-step took
-/// about 0.0725 µs · N + 35 µs of fork-joins, against 0.097–0.105 µs · N on one thread: they
-/// cross near N = 1260, and 900 grains ran 13 % slower on two threads than on one.
-pub const PARALLEL_MIN_PARTICLES: usize = 1280;
-
 /// Maps `$body` over the fixed chunks of the zipped slices (`slice => chunk length`) and
 /// reduces the chunk results with `$op` from `$id`: as a plain loop on one rayon thread or when
 /// there is only one chunk (no job injection per call: from a thread outside the pool each
@@ -30,7 +23,7 @@ pub const PARALLEL_MIN_PARTICLES: usize = 1280;
 /// commutative (max, and), so both give the same result.
 macro_rules! over_chunks {
     ($body:expr, $id:expr, $op:expr; $first:expr => $n0:expr $(, $rest:expr => $n:expr)* $(,)?) => {
-        if rayon::current_num_threads() == 1 || $first.len() <= $n0.max(PARALLEL_MIN_PARTICLES - 1) {
+        if rayon::current_num_threads() == 1 || $first.len() <= $n0 {
             $first
                 .chunks_mut($n0)
                 $(.zip($rest.chunks_mut($n)))*
@@ -480,8 +473,7 @@ impl Dem {
         // Summed straight away: one thread or one chunk of pairs (the plain loop, see
         // `over_chunks`), or balls under the linear law on any number (`segments.rs`).
         let threads = rayon::current_num_threads();
-        let one_loop =
-            threads == 1 || cs.pairs.len() <= CHUNK || cs.acc.len() < PARALLEL_MIN_PARTICLES;
+        let one_loop = threads == 1 || cs.pairs.len() <= CHUNK;
         if one_loop || linear.is_some() {
             if !cs.acc_zero {
                 cs.acc.fill([0.0; 6]);
