@@ -32,6 +32,8 @@ pub(crate) struct DirectFile {
     base: u64,
     /// Bytes of the region holding data.
     len: usize,
+    /// Whether the file holds everything written (nothing since the last flush).
+    flushed: bool,
 }
 
 impl DirectFile {
@@ -55,11 +57,11 @@ impl DirectFile {
         if start >= BLOCK {
             return Ok(None);
         }
-        let d = DirectFile { file, buf, start, base: 0, len: 0 };
+        let d = DirectFile { file, buf, start, base: 0, len: 0, flushed: true };
         // Some file systems take the flag and refuse the first write: try one block now.
         match d.file.write_all_at(d.region(BLOCK), 0).and_then(|()| d.file.set_len(0)) {
             Ok(()) => Ok(Some(d)),
-            Err(e) if e.raw_os_error() == Some(rustix::io::Errno::INVAL.raw_os_error()) => Ok(None),
+            Err(e) if refused(&e) => Ok(None),
             Err(e) => Err(e),
         }
     }
@@ -101,11 +103,17 @@ impl Write for DirectFile {
         let at = self.start + self.len;
         self.buf[at..at + n].copy_from_slice(&data[..n]);
         self.len += n;
+        self.flushed &= n == 0;
         Ok(n)
     }
 
     /// Everything written so far reaches the file, which then has exactly that length.
+    /// (Nothing to do when nothing was written since the last flush, as when the log writer's
+    /// finish is followed by the drop.)
     fn flush(&mut self) -> std::io::Result<()> {
+        if self.flushed {
+            return Ok(());
+        }
         self.write_blocks()?;
         if self.len > 0 {
             let (s, l) = (self.start, self.len);
@@ -113,6 +121,7 @@ impl Write for DirectFile {
             self.file.write_all_at(self.region(BLOCK), self.base)?;
             self.file.set_len(self.base + self.len as u64)?;
         }
+        self.flushed = true;
         Ok(())
     }
 }

@@ -225,6 +225,19 @@ enum FileSink {
     Direct(super::direct::DirectFile),
 }
 
+impl FileSink {
+    /// Creates (truncates) the log file: direct where asked for and allowed, else buffered.
+    fn create(path: &Path, direct_io: bool) -> std::io::Result<FileSink> {
+        #[cfg(target_os = "linux")]
+        if direct_io && let Some(d) = super::direct::DirectFile::open(path)? {
+            return Ok(FileSink::Direct(d));
+        }
+        #[cfg(not(target_os = "linux"))]
+        let _ = direct_io;
+        Ok(FileSink::Buffered(BufWriter::with_capacity(1 << 20, File::create(path)?)))
+    }
+}
+
 /// A `Write + Seek` that counts the bytes reaching the file.
 struct CountingFile {
     inner: FileSink,
@@ -324,22 +337,7 @@ impl LogWriter {
                 "cannot create the file: {e} (check that the directory exists and is writable)"
             ))
         };
-        #[cfg(target_os = "linux")]
-        let direct = if options.direct_io {
-            super::direct::DirectFile::open(path).map_err(cannot_create)?
-        } else {
-            None
-        };
-        #[cfg(not(target_os = "linux"))]
-        let direct: Option<()> = None;
-        let inner = match direct {
-            #[cfg(target_os = "linux")]
-            Some(d) => FileSink::Direct(d),
-            _ => FileSink::Buffered(BufWriter::with_capacity(
-                1 << 20,
-                File::create(path).map_err(cannot_create)?,
-            )),
-        };
+        let inner = FileSink::create(path, options.direct_io).map_err(cannot_create)?;
         let position = Arc::new(AtomicU64::new(0));
         let sink = CountingFile { inner, position: position.clone() };
         let mcap = options
