@@ -60,10 +60,11 @@
 //! particle, eight pairs at a time on AVX2 (bitwise the scalar kernel's results), and their
 //! forces are summed per particle straight away in pair order: on one thread by one loop, on
 //! more by contiguous particle segments that first take the pairs crossing in from earlier
-//! segments. Other laws and shapes compute each pair once, into a buffer gathered per particle
-//! in that same order on more threads. Results are bitwise identical for any number of rayon
-//! threads. The closing half kick of a sub-step and the next one's opening kick and drift are
-//! one pass. By default the dashpot sees a predicted full-step velocity and the jump of
+//! segments, each of which then closes the sub-step of its own particles in the same task (one
+//! fork-join per sub-step). Other laws and shapes compute each pair once, into a buffer
+//! gathered per particle in that same order on more threads. Results are bitwise identical for
+//! any number of rayon threads. The closing half kick of a sub-step and the next one's opening
+//! kick and drift are one pass. By default the dashpot sees a predicted full-step velocity and the jump of
 //! a linear contact at δ = 0 is weighted by the fraction of the step in contact (second-order
 //! restitution, third-order energy error per contact event); `DemParams { second_order_damping:
 //! false, coulomb_spring_only: true, .. }` reproduces LIGGGHTS' discrete model. Convex shapes:

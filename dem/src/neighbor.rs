@@ -44,6 +44,9 @@ pub struct ContactState {
     /// plus half a kick with the previous acceleration (a prediction of the full-step
     /// velocity), m/s; the spin likewise, rad/s.
     pub(crate) kin: Vec<crate::forces::Kin>,
+    /// The records the fused step on several threads writes while the other segments still
+    /// read `kin` (swapped with it after the step; `solver::Dem::fused_step`).
+    pub(crate) kin_next: Vec<crate::forces::Kin>,
     /// Pair force (0..3) and torque (3..6) sums per particle of the one-thread force pass.
     pub(crate) acc: Vec<[f64; 6]>,
     /// Whether every entry of `acc` is zero (the gather clears what it reads).
@@ -147,6 +150,7 @@ impl ContactState {
         self.force.resize(n, Vec3::zeros());
         self.torque.resize(n, Vec3::zeros());
         self.kin.resize(n, crate::forces::Kin::default());
+        self.kin_next.resize(n, crate::forces::Kin::default());
         self.acc.resize(n, [0.0; 6]);
         self.acc_zero = false;
         self.all_balls = all_balls;

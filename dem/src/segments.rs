@@ -10,7 +10,7 @@
 //! bits. For every particle the additions thus come in pair order, as on one thread, and the
 //! sums are bitwise the same for any thread count; no per-pair buffer is written and gathered
 //! again (the cost of the chunked path of `solver.rs`), and there is one fork-join per force
-//! pass.
+//! pass, which also covers the per-particle closing pass that follows it (`sum_pairs_then`).
 
 use crate::Vec3;
 use crate::forces;
@@ -91,16 +91,33 @@ pub(crate) struct Inputs<'a> {
     pub first_off: &'a [u32],
 }
 
+/// Per-particle slices that a segment's closing pass owns, split with the segments.
+pub(crate) trait Split: Sized + Send {
+    /// The slices of the first `m` particles and of the rest.
+    fn split_at(self, m: usize) -> (Self, Self);
+}
+
+/// The closing pass of a segment: called with the segment's first particle, its sums and its
+/// own slices once its pairs are summed; returns what the segments reduce with `max_nan`.
+pub(crate) trait Close<P>: Sync {
+    fn close(&self, m0: usize, acc: &mut [[f64; 6]], own: P) -> f64;
+}
+
 /// Sums the forces of all pairs into `acc` (zero on entry) on `threads` segments, updating
-/// the springs `xi` and, with `store`, writing every pair force (as the one-thread loop does).
-pub(crate) fn sum_pairs(
+/// the springs `xi` and, with `store`, writing every pair force (as the one-thread loop does),
+/// and then, in the same task, runs `then` on each segment's particles: their sums are
+/// complete once their own pairs and the cross pairs into them are summed, so one fork-join
+/// covers the force pass and the per-particle pass that follows it. `then` must not write
+/// `inp.kernel.kin` (the other segments read it). Returns the reduction of the segments'
+/// results: NaN if any is NaN, else the largest.
+pub(crate) fn sum_pairs_then<P: Split, G: Close<P>>(
     inp: Inputs,
     xi: &mut [Vec3],
     acc: &mut [[f64; 6]],
     store: Option<&mut [PairForce]>,
     scratch: &mut SegmentScratch,
-    threads: usize,
-) {
+    (threads, own, then): (usize, P, &G),
+) -> f64 {
     let n = acc.len();
     debug_assert!(xi.len() == inp.pairs.len() && inp.first_off.len() == n + 1);
     debug_assert!(store.as_ref().is_none_or(|s| s.len() == inp.pairs.len()));
@@ -113,7 +130,8 @@ pub(crate) fn sum_pairs(
     }
     let sc = &*scratch;
     let off = |m: usize| inp.first_off[m] as usize;
-    on_segments(0, t, &sc.bounds, &off, PerSegment { xi, acc, store }, &|s, seg: PerSegment| {
+    let seg = PerSegment { xi, acc, store, own };
+    on_segments(0, t, &sc.bounds, &off, seg, &|s, seg: PerSegment<P>| {
         let (m0, m1) = (sc.bounds[s], sc.bounds[s + 1]);
         // The cross pairs into this segment, on their saved springs: the second particle's
         // share, which in pair order comes before any pair of this segment.
@@ -129,42 +147,48 @@ pub(crate) fn sum_pairs(
         }
         let (p0, p1) = (off(m0), off(m1));
         let mut sink =
-            Sink { acc: Some(seg.acc), store: seg.store, base: m0 as u32, end: m1 as u32 };
+            Sink { acc: Some(&mut *seg.acc), store: seg.store, base: m0 as u32, end: m1 as u32 };
         lanes::linear_pairs(&inp.kernel, &inp.pairs[p0..p1], seg.xi, &mut sink);
-    });
+        then.close(m0, seg.acc, seg.own)
+    })
 }
 
 /// The mutable slices of one segment.
-struct PerSegment<'a> {
+struct PerSegment<'a, P> {
     /// Springs of its pairs.
     xi: &'a mut [Vec3],
     /// Sums of its particles.
     acc: &'a mut [[f64; 6]],
     /// Stored forces of its pairs, if stored.
     store: Option<&'a mut [PairForce]>,
+    /// What its closing pass owns.
+    own: P,
 }
 
 /// Runs `f(s, slices)` for segments `s0..s1` in parallel (rayon::join of halves), splitting
 /// the per-pair slices at the segments' pair offsets `off(bounds[s])` and the per-particle
-/// slice at `bounds[s]`.
-fn on_segments<F>(
+/// slices at `bounds[s]`; reduces the results as [`sum_pairs_then`] says.
+fn on_segments<P, F>(
     s0: usize,
     s1: usize,
     bounds: &[usize],
     off: &(impl Fn(usize) -> usize + Sync),
-    seg: PerSegment,
+    seg: PerSegment<P>,
     f: &F,
-) where
-    F: Fn(usize, PerSegment) + Sync,
+) -> f64
+where
+    P: Split,
+    F: Fn(usize, PerSegment<P>) -> f64 + Sync,
 {
     if s1 - s0 == 1 {
-        f(s0, seg);
-        return;
+        return f(s0, seg);
     }
     let mid = (s0 + s1) / 2;
     let cut = off(bounds[mid]) - off(bounds[s0]);
+    let m = bounds[mid] - bounds[s0];
     let (xl, xr) = seg.xi.split_at_mut(cut);
-    let (al, ar) = seg.acc.split_at_mut(bounds[mid] - bounds[s0]);
+    let (al, ar) = seg.acc.split_at_mut(m);
+    let (ol, or) = seg.own.split_at(m);
     let (sl, sr) = match seg.store {
         Some(st) => {
             let (l, r) = st.split_at_mut(cut);
@@ -172,8 +196,24 @@ fn on_segments<F>(
         }
         None => (None, None),
     };
-    rayon::join(
-        || on_segments(s0, mid, bounds, off, PerSegment { xi: xl, acc: al, store: sl }, f),
-        || on_segments(mid, s1, bounds, off, PerSegment { xi: xr, acc: ar, store: sr }, f),
+    let (a, b) = rayon::join(
+        || on_segments(s0, mid, bounds, off, PerSegment { xi: xl, acc: al, store: sl, own: ol }, f),
+        || on_segments(mid, s1, bounds, off, PerSegment { xi: xr, acc: ar, store: sr, own: or }, f),
     );
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+}
+
+impl Split for () {
+    fn split_at(self, _: usize) -> ((), ()) {
+        ((), ())
+    }
+}
+
+/// No closing pass (the force pass alone).
+pub(crate) struct NoClose;
+
+impl Close<()> for NoClose {
+    fn close(&self, _: usize, _: &mut [[f64; 6]], _: ()) -> f64 {
+        0.0
+    }
 }

@@ -291,8 +291,11 @@ impl Dem {
         if moved2 > 0.25 * skin * skin {
             self.cells.rebuild(p, &self.world, skin)?;
         }
-        let summed = self.contact_forces(p, dt, last);
         let next = if last { None } else { Some(dt) };
+        if let Some(law) = self.fused_law(p) {
+            return Ok(self.fused_step(p, &law, (ext_f, ext_t), dt, last, next));
+        }
+        let summed = self.contact_forces(p, dt, last);
         Ok(self.gather(p, ext_f, ext_t, dt, 0.5 * dt, summed, next))
     }
 
@@ -492,7 +495,8 @@ impl Dem {
                         pairs,
                         first_off: &cs.first_off,
                     };
-                    segments::sum_pairs(inp, xi, acc, store, &mut cs.segments, threads);
+                    let how = (threads, (), &segments::NoClose);
+                    segments::sum_pairs_then(inp, xi, acc, store, &mut cs.segments, how);
                 }
                 (None, _) => {
                     let mut sink = lanes::Sink { acc: Some(acc), store, base: 0, end: u32::MAX };
@@ -517,12 +521,49 @@ impl Dem {
         false
     }
 
+    /// What the closing pass reads besides each particle's own state: this solver's world,
+    /// laws and options, and `arrays` (see [`Closing`]).
+    fn closing<'a>(
+        &'a self,
+        (ext_f, ext_t): (&'a [Vec3], &'a [Vec3]),
+        (dt_hist, h, drift): (f64, f64, Option<f64>),
+        arrays: ClosingArrays<'a>,
+    ) -> Closing<'a> {
+        Closing {
+            g: self.world.gravity.vector(),
+            ext: self.world.extent_m(),
+            world: &self.world,
+            wall_law: &self.wall_law,
+            rotation: self.params.rotation,
+            predict: self.params.second_order_damping,
+            band: forces::Numerics {
+                dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
+                spring_only: self.params.coulomb_spring_only,
+            },
+            dt_hist,
+            h,
+            drift,
+            ext_f,
+            ext_t,
+            arrays,
+        }
+    }
+
+    /// Sizes the wall springs for the current particles and walls (before a closing pass).
+    fn size_wall_springs(&self, p: &mut Particles) {
+        let len = p.position_m.len() * self.world.walls.len().max(1);
+        if p.contacts.wall_xi.len() != len {
+            p.contacts.wall_xi.resize(len, Vec3::zeros());
+        }
+    }
+
     /// Sums the pair forces per particle (fixed order), adds the walls, stores the contact
     /// force and torque, and applies the closing half kick with step `h`. With `drift =
     /// Some(dt)` it then goes on with the next sub-step's opening half kick and drift of the
     /// same particle (one pass over the particles instead of two; per particle the same
     /// operations as [`Dem::kick_drift`]) and returns the largest squared displacement since
     /// the last rebuild (NaN if any state is non-finite); otherwise returns 0.
+    #[allow(clippy::too_many_arguments)]
     fn gather(
         &self,
         p: &mut Particles,
@@ -533,144 +574,29 @@ impl Dem {
         summed: bool,
         drift: Option<f64>,
     ) -> f64 {
-        let g = self.world.gravity.vector();
-        let ext = self.world.extent_m();
-        let world = &self.world;
-        let walls = &self.world.walls;
-        let nw = walls.len();
-        let nws = nw.max(1);
-        let wall_law = &self.wall_law;
-        let rotation = self.params.rotation;
-        let predict = self.params.second_order_damping;
-        let band = forces::Numerics {
-            dt_band: if self.params.second_order_damping { dt_hist } else { 0.0 },
-            spring_only: self.params.coulomb_spring_only,
-        };
+        self.size_wall_springs(p);
+        let nws = self.world.walls.len().max(1);
         let cs = &mut p.contacts;
-        if cs.wall_xi.len() != p.position_m.len() * nws {
-            cs.wall_xi.resize(p.position_m.len() * nws, Vec3::zeros());
-        }
-        let (first_off, second_off, second_pairs, pair_out) =
-            (&cs.first_off, &cs.second_off, &cs.second_pairs, &cs.pair_out);
-        let (refp, kick) = (&cs.ref_pos, &cs.kick);
-        let (rad, mass, inertia, shape, shapes) =
-            (&p.radius_m, &p.mass_kg, &p.inertia_kg_m2, &p.shape, &p.shapes);
+        let arrays = ClosingArrays {
+            gathered: (!summed).then_some(Gathered {
+                first_off: &cs.first_off,
+                second_off: &cs.second_off,
+                second_pairs: &cs.second_pairs,
+                pair_out: &cs.pair_out,
+            }),
+            refp: &cs.ref_pos,
+            kick: &cs.kick,
+            rad: &p.radius_m,
+            mass: &p.mass_kg,
+            inertia: &p.inertia_kg_m2,
+            shape: &p.shape,
+            shapes: &p.shapes,
+        };
+        let ctx = self.closing((ext_f, ext_t), (dt_hist, h, drift), arrays);
         let worst = over_chunks!(
-            |(c, ((((((((fs, ts), wxs), vs), ws), xs), qs), kins), accs)): GatherChunk| {
-                let mut worst = 0.0f64;
-                for k in 0..fs.len() {
-                    let i = c * CHUNK + k;
-                    // Pair order: pairs (j, i) with j < i come before pairs (i, j) in the list.
-                    let (mut f, mut t) = if summed {
-                        // Read and clear for the next one-thread force pass.
-                        let s = std::mem::replace(&mut accs[k], [0.0; 6]);
-                        (Vec3::new(s[0], s[1], s[2]), Vec3::new(s[3], s[4], s[5]))
-                    } else {
-                        (Vec3::zeros(), Vec3::zeros())
-                    };
-                    if !summed {
-                        for &q in &second_pairs[second_off[i] as usize..second_off[i + 1] as usize]
-                        {
-                            let pf = &pair_out[q as usize];
-                            if touches(pf) {
-                                f += pf.f;
-                                t += pf.tb;
-                            }
-                        }
-                        for pf in &pair_out[first_off[i] as usize..first_off[i + 1] as usize] {
-                            if touches(pf) {
-                                f -= pf.f;
-                                t += pf.ta;
-                            }
-                        }
-                    }
-                    let ball = shape[i].is_ball();
-                    // This step's dashpot velocities (written by the last drift).
-                    let kn = &kins[k];
-                    let vpk = Vec3::new(kn.v[0], kn.v[1], kn.v[2]);
-                    let wpk = Vec3::new(kn.w[0], kn.w[1], kn.w[2]);
-                    if nw > 0 && ball {
-                        for (w, wall) in walls.iter().enumerate() {
-                            let (fw, tw) = forces::ball_wall(
-                                wall_law,
-                                &wall.point_m,
-                                &wall.normal,
-                                &xs[k],
-                                &vpk,
-                                &wpk,
-                                rad[i],
-                                mass[i],
-                                &mut wxs[k * nws + w],
-                                dt_hist,
-                                band,
-                            );
-                            f += fw;
-                            t += tw;
-                        }
-                    } else if nw > 0 {
-                        let conv = if ball { None } else { shapes.get(shape[i]) };
-                        let body = Body {
-                            x: xs[k],
-                            v: vpk,
-                            w: wpk,
-                            q: qs[k],
-                            r: rad[i],
-                            m: mass[i],
-                            shape: None,
-                        };
-                        for (w, wall) in walls.iter().enumerate() {
-                            let (fw, tw) = forces::wall(
-                                wall_law,
-                                &wall.point_m,
-                                &wall.normal,
-                                &body,
-                                conv.map(|s| &s.vertices_m[..]),
-                                &mut wxs[k * nws + w],
-                                dt_hist,
-                                band,
-                            );
-                            f += fw;
-                            t += tw;
-                        }
-                    }
-                    if drift.is_none() {
-                        // The contact load as the next advance starts from it (only the last
-                        // sub-step's is ever read).
-                        fs[k] = f;
-                        ts[k] = t;
-                    }
-                    if h <= 0.0 {
-                        continue;
-                    }
-                    let mut ft = f;
-                    let mut tt = t;
-                    if !ext_f.is_empty() {
-                        ft += ext_f[i];
-                    }
-                    if !ext_t.is_empty() {
-                        tt += ext_t[i];
-                    }
-                    let [inv_m, h_i] = kick[i];
-                    let dv = (ft * inv_m + g) * h;
-                    vs[k] += dv;
-                    if rotation {
-                        ws[k] = kick_omega(&ws[k], &tt, &inertia[i], &qs[k], ball, h, h_i);
-                    }
-                    let Some(dt) = drift else { continue };
-                    // The next sub-step's opening half kick (the same load) and drift.
-                    let d2 = open_and_drift(
-                        (world, &ext),
-                        (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
-                        (dv, &tt, &inertia[i], h_i, ball, rad[i], &refp[i]),
-                        (h, dt, rotation, predict),
-                    );
-                    worst = worst.max(d2);
-                    if d2.is_nan() {
-                        worst = f64::NAN;
-                        break;
-                    }
-                }
-                worst
+            |(c, ((((((((f, t), wx), v), w), x), q), kin), acc)): GatherChunk| {
+                let own = Owned { f, t, wx, v, w, x, q, kin, nws };
+                ctx.run(c * CHUNK, acc, own, None)
             },
             0.0,
             max_nan;
@@ -686,6 +612,321 @@ impl Dem {
         );
         if summed {
             cs.acc_zero = !worst.is_nan();
+        }
+        worst
+    }
+
+    /// The linear law's constants when a sub-step's force pass and closing pass run fused on
+    /// particle segments (`segments::sum_pairs_then`): balls under the linear law, more than
+    /// one rayon thread and more than one chunk of pairs.
+    fn fused_law(&self, p: &Particles) -> Option<forces::Linear> {
+        let many = rayon::current_num_threads() > 1 && p.contacts.pairs.len() > CHUNK;
+        if many && p.contacts.all_balls { forces::Linear::of(&self.law) } else { None }
+    }
+
+    /// [`Dem::contact_forces`] followed by [`Dem::gather`] in one fork-join: each particle
+    /// segment sums its pairs and then closes the step of its own particles, writing their
+    /// packed records to the second buffer (the other segments still read the first), which
+    /// becomes the current one afterwards. The same operations per particle in the same
+    /// order, so bitwise the result of the two passes.
+    fn fused_step(
+        &self,
+        p: &mut Particles,
+        law: &forces::Linear,
+        (ext_f, ext_t): (&[Vec3], &[Vec3]),
+        dt: f64,
+        store_pairs: bool,
+        drift: Option<f64>,
+    ) -> f64 {
+        self.size_wall_springs(p);
+        let nws = self.world.walls.len().max(1);
+        let ext = self.world.extent_m();
+        let mut half = [f64::INFINITY; 3];
+        for (a, hf) in half.iter_mut().enumerate() {
+            if self.world.periodic[a] {
+                *hf = 0.5 * ext[a];
+            }
+        }
+        let band = forces::Numerics {
+            dt_band: if self.params.second_order_damping { dt } else { 0.0 },
+            spring_only: self.params.coulomb_spring_only,
+        };
+        let n = p.position_m.len();
+        let cs = &mut p.contacts;
+        if cs.kin_next.len() != n {
+            cs.kin_next.resize(n, forces::Kin::default());
+        }
+        if !cs.acc_zero {
+            cs.acc.fill([0.0; 6]);
+        }
+        let arrays = ClosingArrays {
+            gathered: None,
+            refp: &cs.ref_pos,
+            kick: &cs.kick,
+            rad: &p.radius_m,
+            mass: &p.mass_kg,
+            inertia: &p.inertia_kg_m2,
+            shape: &p.shape,
+            shapes: &p.shapes,
+        };
+        let closing = self.closing((ext_f, ext_t), (dt, 0.5 * dt, drift), arrays);
+        let kin = &cs.kin;
+        let inp = segments::Inputs {
+            kernel: lanes::Kernel {
+                law,
+                kin,
+                half,
+                len: [ext.x, ext.y, ext.z],
+                dt_hist: dt,
+                num: band,
+            },
+            pairs: &cs.pairs,
+            first_off: &cs.first_off,
+        };
+        let own = Owned {
+            f: &mut cs.force,
+            t: &mut cs.torque,
+            wx: &mut cs.wall_xi,
+            v: &mut p.velocity_m_s,
+            w: &mut p.omega_rad_s,
+            x: &mut p.position_m,
+            q: &mut p.orientation,
+            kin: &mut cs.kin_next,
+            nws,
+        };
+        let store = if store_pairs { Some(&mut cs.pair_out[..]) } else { None };
+        let then = Fused { closing, now: kin };
+        let threads = rayon::current_num_threads();
+        let (xi, acc) = (&mut cs.xi[..], &mut cs.acc[..]);
+        let worst =
+            segments::sum_pairs_then(inp, xi, acc, store, &mut cs.segments, (threads, own, &then));
+        cs.acc_zero = !worst.is_nan();
+        // Without a drift the closing pass wrote no records, and `kin` stays current.
+        if drift.is_some() {
+            std::mem::swap(&mut cs.kin, &mut cs.kin_next);
+        }
+        worst
+    }
+}
+
+/// The per-particle arrays the closing pass reads (all particles).
+struct ClosingArrays<'a> {
+    /// The pair buffer, when the pair forces were not summed per particle.
+    gathered: Option<Gathered<'a>>,
+    refp: &'a [Vec3],
+    kick: &'a [[f64; 2]],
+    rad: &'a [f64],
+    mass: &'a [f64],
+    inertia: &'a [Vec3],
+    shape: &'a [crate::shape::ShapeHandle],
+    shapes: &'a crate::shape::ShapeTable,
+}
+
+/// The pair buffer and its incidence lists (the gathered sums of the chunked force pass).
+struct Gathered<'a> {
+    first_off: &'a [u32],
+    second_off: &'a [u32],
+    second_pairs: &'a [u32],
+    pair_out: &'a [PairForce],
+}
+
+/// The closing pass of a sub-step ([`Dem::gather`]) for a run of particles.
+struct Closing<'a> {
+    g: Vec3,
+    ext: Vec3,
+    world: &'a World,
+    wall_law: &'a ContactLaw,
+    rotation: bool,
+    predict: bool,
+    band: forces::Numerics,
+    dt_hist: f64,
+    /// The closing half kick's step (≤ 0: none), s.
+    h: f64,
+    /// The next sub-step's step, if it opens in the same pass.
+    drift: Option<f64>,
+    ext_f: &'a [Vec3],
+    ext_t: &'a [Vec3],
+    arrays: ClosingArrays<'a>,
+}
+
+/// The per-particle arrays the closing pass writes, for a run of particles.
+struct Owned<'a> {
+    f: &'a mut [Vec3],
+    t: &'a mut [Vec3],
+    /// Wall springs, `nws` per particle.
+    wx: &'a mut [Vec3],
+    v: &'a mut [Vec3],
+    w: &'a mut [Vec3],
+    x: &'a mut [Vec3],
+    q: &'a mut [Quat],
+    /// The packed records the drift writes.
+    kin: &'a mut [forces::Kin],
+    nws: usize,
+}
+
+impl segments::Split for Owned<'_> {
+    fn split_at(self, m: usize) -> (Self, Self) {
+        let (f0, f1) = self.f.split_at_mut(m);
+        let (t0, t1) = self.t.split_at_mut(m);
+        let (wx0, wx1) = self.wx.split_at_mut(m * self.nws);
+        let (v0, v1) = self.v.split_at_mut(m);
+        let (w0, w1) = self.w.split_at_mut(m);
+        let (x0, x1) = self.x.split_at_mut(m);
+        let (q0, q1) = self.q.split_at_mut(m);
+        let (k0, k1) = self.kin.split_at_mut(m);
+        let nws = self.nws;
+        (
+            Owned { f: f0, t: t0, wx: wx0, v: v0, w: w0, x: x0, q: q0, kin: k0, nws },
+            Owned { f: f1, t: t1, wx: wx1, v: v1, w: w1, x: x1, q: q1, kin: k1, nws },
+        )
+    }
+}
+
+/// The closing pass of the fused step: reads the current packed records `now` (all
+/// particles), writes the segment's next ones.
+struct Fused<'a> {
+    closing: Closing<'a>,
+    now: &'a [forces::Kin],
+}
+
+impl<'a> segments::Close<Owned<'a>> for Fused<'a> {
+    fn close(&self, m0: usize, acc: &mut [[f64; 6]], own: Owned<'a>) -> f64 {
+        let now = &self.now[m0..m0 + own.f.len()];
+        self.closing.run(m0, acc, own, Some(now))
+    }
+}
+
+impl Closing<'_> {
+    /// Closes the sub-step of particles `m0..m0 + own.f.len()`: their pair sums from `acc`
+    /// (read and cleared) or the pair buffer, the walls, the closing half kick and, with a
+    /// drift, the next opening kick and drift. The dashpot velocities are read from `now`, or
+    /// from `own.kin` before it is overwritten. Returns the largest squared displacement since
+    /// the last rebuild (0 without a drift, NaN if any state is non-finite; it stops there).
+    #[inline(always)]
+    fn run(&self, m0: usize, acc: &mut [[f64; 6]], own: Owned, now: Option<&[forces::Kin]>) -> f64 {
+        let Owned { f: fs, t: ts, wx: wxs, v: vs, w: ws, x: xs, q: qs, kin: kins, nws } = own;
+        let a = &self.arrays;
+        let (world, ext, walls) = (self.world, &self.ext, &self.world.walls);
+        let nw = walls.len();
+        let (h, dt_hist, band) = (self.h, self.dt_hist, self.band);
+        let mut worst = 0.0f64;
+        for k in 0..fs.len() {
+            let i = m0 + k;
+            // Pair order: pairs (j, i) with j < i come before pairs (i, j) in the list.
+            let (mut f, mut t) = match &a.gathered {
+                None => {
+                    // Read and clear for the next one-thread force pass.
+                    let s = std::mem::replace(&mut acc[k], [0.0; 6]);
+                    (Vec3::new(s[0], s[1], s[2]), Vec3::new(s[3], s[4], s[5]))
+                }
+                Some(gd) => {
+                    let (mut f, mut t) = (Vec3::zeros(), Vec3::zeros());
+                    let (s0, s1) = (gd.second_off[i] as usize, gd.second_off[i + 1] as usize);
+                    for &q in &gd.second_pairs[s0..s1] {
+                        let pf = &gd.pair_out[q as usize];
+                        if touches(pf) {
+                            f += pf.f;
+                            t += pf.tb;
+                        }
+                    }
+                    let (f0, f1) = (gd.first_off[i] as usize, gd.first_off[i + 1] as usize);
+                    for pf in &gd.pair_out[f0..f1] {
+                        if touches(pf) {
+                            f -= pf.f;
+                            t += pf.ta;
+                        }
+                    }
+                    (f, t)
+                }
+            };
+            let ball = a.shape[i].is_ball();
+            // This step's dashpot velocities (written by the last drift).
+            let kn = match now {
+                Some(now) => now[k],
+                None => kins[k],
+            };
+            let vpk = Vec3::new(kn.v[0], kn.v[1], kn.v[2]);
+            let wpk = Vec3::new(kn.w[0], kn.w[1], kn.w[2]);
+            if nw > 0 && ball {
+                for (w, wall) in walls.iter().enumerate() {
+                    let (fw, tw) = forces::ball_wall(
+                        self.wall_law,
+                        &wall.point_m,
+                        &wall.normal,
+                        &xs[k],
+                        &vpk,
+                        &wpk,
+                        a.rad[i],
+                        a.mass[i],
+                        &mut wxs[k * nws + w],
+                        dt_hist,
+                        band,
+                    );
+                    f += fw;
+                    t += tw;
+                }
+            } else if nw > 0 {
+                let conv = if ball { None } else { a.shapes.get(a.shape[i]) };
+                let body = Body {
+                    x: xs[k],
+                    v: vpk,
+                    w: wpk,
+                    q: qs[k],
+                    r: a.rad[i],
+                    m: a.mass[i],
+                    shape: None,
+                };
+                for (w, wall) in walls.iter().enumerate() {
+                    let (fw, tw) = forces::wall(
+                        self.wall_law,
+                        &wall.point_m,
+                        &wall.normal,
+                        &body,
+                        conv.map(|s| &s.vertices_m[..]),
+                        &mut wxs[k * nws + w],
+                        dt_hist,
+                        band,
+                    );
+                    f += fw;
+                    t += tw;
+                }
+            }
+            if self.drift.is_none() {
+                // The contact load as the next advance starts from it (only the last
+                // sub-step's is ever read).
+                fs[k] = f;
+                ts[k] = t;
+            }
+            if h <= 0.0 {
+                continue;
+            }
+            let mut ft = f;
+            let mut tt = t;
+            if !self.ext_f.is_empty() {
+                ft += self.ext_f[i];
+            }
+            if !self.ext_t.is_empty() {
+                tt += self.ext_t[i];
+            }
+            let [inv_m, h_i] = a.kick[i];
+            let dv = (ft * inv_m + self.g) * h;
+            vs[k] += dv;
+            if self.rotation {
+                ws[k] = kick_omega(&ws[k], &tt, &a.inertia[i], &qs[k], ball, h, h_i);
+            }
+            let Some(dt) = self.drift else { continue };
+            // The next sub-step's opening half kick (the same load) and drift.
+            let d2 = open_and_drift(
+                (world, ext),
+                (&mut xs[k], &mut vs[k], &mut ws[k], &mut qs[k], &mut kins[k]),
+                (dv, &tt, &a.inertia[i], h_i, ball, a.rad[i], &a.refp[i]),
+                (h, dt, self.rotation, self.predict),
+            );
+            worst = worst.max(d2);
+            if d2.is_nan() {
+                worst = f64::NAN;
+                break;
+            }
         }
         worst
     }
