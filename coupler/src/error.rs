@@ -191,3 +191,19 @@ pub enum CouplerError {
         known: String,
     },
 }
+
+/// A number for a message: plain decimal in 1e-4 ≤ |x| < 1e7 (and 0), else scientific, so a
+/// value such as 1e300 reads as `1e300` and not as 301 digits.
+#[derive(Debug, Clone, Copy)]
+pub struct Num(pub f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || !a.is_finite() || (1e-4..1e7).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}

@@ -46,7 +46,9 @@ pub fn stable_count(dt_fluid_s: f64, dt_dem_stable_s: f64) -> Result<u32, Couple
         return Err(CouplerError::InvalidInput {
             what: "DEM sub-steps".into(),
             detail: format!(
-                "Δt_fluid {dt_fluid_s} s / Δt_dem {dt_dem_stable_s} s needs {n:e} sub-steps; lower the contact stiffness or the fluid Δt"
+                "Δt_fluid {} s / Δt_dem {} s needs {n:.3e} sub-steps; lower the contact stiffness or the fluid Δt",
+                crate::error::Num(dt_fluid_s),
+                crate::error::Num(dt_dem_stable_s)
             ),
         });
     }

@@ -1,6 +1,8 @@
 //! `cosim run` of a small dry bed scene: the output folder holds the scene copy, the settled
 //! bed (every particle inserted, all resting inside the box, below the insertion region's top)
-//! and summary.json naming the stage that ran; an invalid scene exits 2 before writing.
+//! and summary.json naming the stage that ran; an invalid scene exits 2 before writing; a run
+//! that fails in a folder holding an earlier run leaves no summary.json or log of the earlier
+//! one beside its own files; an `--out` that is a file is refused with exit 2.
 
 use std::process::Command;
 
@@ -106,4 +108,47 @@ fn invalid_scene_exits_2_and_writes_nothing() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("particles.bed.classes[1].count"), "{stderr}");
     assert!(!out_dir.exists(), "an invalid scene must not create the output folder");
+}
+
+#[test]
+fn a_failed_run_leaves_no_summary_of_the_earlier_run_and_a_file_is_no_folder() {
+    let dir = std::env::temp_dir().join(format!("cosim-run-again-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let (good, bad) = (dir.join("good.toml"), dir.join("unsettled.toml"));
+    std::fs::write(&good, BED).expect("write");
+    // Valid, but the bed cannot settle in 1 ms: the bed stage fails at run time.
+    let unsettled = BED.replace("max_time_s = 5.0", "max_time_s = 0.001");
+    std::fs::write(&bad, &unsettled).expect("write");
+    let out_dir = dir.join("out");
+    let run = |scene: &std::path::Path, out: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_cosim"))
+            .arg("run")
+            .arg(scene)
+            .arg("--out")
+            .arg(out)
+            .arg("--quiet")
+            .output()
+            .expect("cosim runs")
+    };
+    let first = run(&good, &out_dir);
+    assert_eq!(first.status.code(), Some(0), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(out_dir.join("summary.json").is_file());
+    let second = run(&bad, &out_dir);
+    let stdout = String::from_utf8_lossy(&second.stdout);
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(3), "{stdout}\n{stderr}");
+    assert!(stderr.contains("did not settle"), "{stderr}");
+    assert!(stdout.contains("replacing the previous run") && stdout.contains("summary.json"));
+    assert!(!out_dir.join("summary.json").exists(), "the earlier run's summary must be gone");
+    let copy = std::fs::read_to_string(out_dir.join("scene.toml")).expect("scene copy");
+    assert_eq!(copy, unsettled, "the folder holds the scene that ran last");
+    // A file where the folder should be: exit 2, naming --out, the file untouched.
+    let file = dir.join("a-file");
+    std::fs::write(&file, "keep me").expect("write");
+    let third = run(&good, &file);
+    let stderr = String::from_utf8_lossy(&third.stderr);
+    assert_eq!(third.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--out") && stderr.contains("not a folder"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&file).expect("file"), "keep me");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -538,6 +538,14 @@ pub fn load(path: &Path) -> Result<Particles, DemError> {
 /// (settled beds carry small contact overlaps). Names the offending particles.
 pub fn load_checked(path: &Path, world: &World, max_overlap_m: f64) -> Result<Particles, DemError> {
     let p = load(path)?;
+    if p.is_empty() {
+        return Err(DemError::BedFile {
+            path: path.display().to_string(),
+            reason: "it holds no particles (only the header); give a bed with at least one \
+                     particle, or drop the file from the scene for a run without particles"
+                .into(),
+        });
+    }
     crate::neighbor::check_domain(&p, world)?;
     let _ = check_no_overlap; // the strict check is for insertion
     let mut tmp = p.clone();

@@ -137,11 +137,11 @@ impl ContactLaw {
                     "the normal spring must repel",
                 )?;
                 check_param(
-                    (-1.0..0.5).contains(&poisson_ratio),
+                    poisson_ratio > -1.0 && poisson_ratio <= 0.5,
                     &format!("{name}.poisson_ratio"),
                     poisson_ratio,
-                    "[-1, 0.5)",
-                    "elastic stability",
+                    "(-1, 0.5]",
+                    "Poisson's ratio of an isotropic solid (at -1 the effective moduli are infinite)",
                 )?;
                 check_param(
                     reference_speed_m_s > 0.0,

@@ -113,8 +113,9 @@ pub enum DemError {
     /// Dry settling did not reach the kinetic-energy threshold in the allowed time.
     #[error(
         "bed did not settle within {time_s} s of simulated time: specific kinetic energy \
-         {ke_j_per_kg:e} J/kg is above the threshold {threshold_j_per_kg:e} J/kg; raise \
-         SettleParams::max_time_s or the threshold"
+         {ke_j_per_kg:e} J/kg is above the threshold {threshold_j_per_kg:e} J/kg; raise the \
+         time limit (in a scene particles.bed.settle.max_time_s; SettleParams::max_time_s in \
+         the library) or the threshold"
     )]
     NotSettled {
         /// Simulated time spent, s.

@@ -353,6 +353,16 @@ impl CellList {
             grid.n[a] = na;
             grid.inv_h[a] = na as f64 / ext[a];
         }
+        // Cells no smaller than the contact range are all that correctness needs; beyond
+        // about eight per particle they only cost memory (a few tiny grains in a large box
+        // would otherwise ask for gigabytes). Coarser cells stay correct: merge until few.
+        let cap = 8 * n.max(8);
+        while grid.n.iter().product::<usize>() > cap {
+            for a in 0..3 {
+                grid.n[a] = grid.n[a].div_ceil(2);
+                grid.inv_h[a] = grid.n[a] as f64 / ext[a];
+            }
+        }
         let ncell = grid.n[0] * grid.n[1] * grid.n[2];
         // Counting sort of particles into cells (serial, deterministic).
         self.cell_of.resize(n, 0);

@@ -4,7 +4,8 @@
 //! rejects overlapping and out-of-domain input by id; dry settling under gravity reaches the
 //! kinetic-energy threshold with a resting bed (overlaps below 2 % of the small radius, every
 //! particle above the floor, bed centroid lower than at insertion); a saved bed reloads bit for
-//! bit.
+//! bit; a bed file with only its header is refused by name, and a few tiny grains in a large
+//! box load with a neighbour grid of bounded size (it used to ask for gigabytes).
 
 use dem::bed::{self, BedSpec, SettleParams, SizeClass};
 use dem::{ContactLaw, DemError, Gravity, Particles, Vec3, Wall, World};
@@ -140,5 +141,31 @@ fn settling_reaches_rest_and_round_trips() {
     assert_eq!(q.position_m, p.position_m);
     assert_eq!(q.velocity_m_s, p.velocity_m_s);
     assert_eq!(q.mass_kg, p.mass_kg);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_empty_bed_file_is_refused_and_tiny_grains_in_a_big_box_load() {
+    let dir = std::env::temp_dir().join(format!("dem-bed-edge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let w = world();
+    // Only the header: the error names the file and says it holds no particles.
+    let empty = dir.join("empty.csv");
+    bed::save(&Particles::new(), &empty).expect("save");
+    let e = bed::load_checked(&empty, &w, 1e-6).expect_err("an empty bed must be refused");
+    let msg = e.to_string();
+    assert!(msg.contains("empty.csv") && msg.contains("no particles"), "{msg}");
+    // Two touching 10 µm grains in a 4 × 30 × 4 cm box: a grid of contact-range cells would
+    // be 2000 × 15000 × 2000; the list must still find their contact.
+    let mut p = Particles::new();
+    let r = 5e-6;
+    p.push_ball(1, 0, Vec3::new(0.02, 0.1, 0.02), r, 1318.0).expect("ball");
+    p.push_ball(2, 0, Vec3::new(0.02 + 1.9 * r, 0.1, 0.02), r, 1318.0).expect("ball");
+    let tiny = dir.join("tiny.csv");
+    bed::save(&p, &tiny).expect("save");
+    let e = bed::load_checked(&tiny, &w, 0.01 * r).expect_err("overlap 0.1 r > 0.01 r");
+    assert!(matches!(e, DemError::Overlap { id_a: 1, id_b: 2, .. }), "{e}");
+    let q = bed::load_checked(&tiny, &w, 0.2 * r).expect("load");
+    assert_eq!(q.len(), 2);
     let _ = std::fs::remove_dir_all(&dir);
 }

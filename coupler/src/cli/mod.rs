@@ -315,7 +315,7 @@ pub enum SideArg {
 /// Runs `cosim` with the process arguments and returns its exit code.
 pub fn main() -> ExitCode {
     // `println!` panics when stdout's reader has gone (`cosim … | head`); end quietly instead,
-    // as a Unix tool killed by SIGPIPE does.
+    // as a Unix tool killed by SIGPIPE does. Other stdout failures get a message and exit 3.
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         let p = info.payload();
@@ -325,7 +325,13 @@ pub fn main() -> ExitCode {
             .or_else(|| p.downcast_ref::<&str>().copied())
             .unwrap_or("");
         if msg.starts_with("failed printing to stdout") {
-            std::process::exit(i32::from(exit::BROKEN_PIPE));
+            if msg.contains("Broken pipe") {
+                std::process::exit(i32::from(exit::BROKEN_PIPE));
+            }
+            // Any other failure (a full disk behind `> FILE`) is an I/O fault to report.
+            let reason = msg.trim_start_matches("failed printing to stdout: ");
+            eprintln!("error: writing to standard output: {reason}");
+            std::process::exit(i32::from(exit::RUNTIME));
         }
         default_hook(info)
     }));

@@ -52,7 +52,7 @@ pub(super) fn run(
     let started = Instant::now();
     let loaded = scene::load(arg)?;
     let dir = loaded.output_dir(out);
-    std::fs::create_dir_all(&dir).map_err(io_err("creating output folder", &dir))?;
+    let replaced = prepare_output_dir(&dir, out.is_some())?;
     let scene_copy = dir.join("scene.toml");
     std::fs::write(&scene_copy, &loaded.text).map_err(io_err("writing", &scene_copy))?;
     let mut progress =
@@ -64,6 +64,13 @@ pub(super) fn run(
         dir.display()
     );
 
+    if !replaced.is_empty() {
+        println!(
+            "cosim: replacing the previous run in {} (removed its {})",
+            dir.display(),
+            replaced.join(", ")
+        );
+    }
     let mut stages = Vec::new();
     if loaded.scene.particles.bed.is_some() {
         stages.push(bed_stage(&loaded, &dir, &mut progress)?);
@@ -72,6 +79,38 @@ pub(super) fn run(
         stages.push(coupled_stage(&loaded, &dir, mode, None, &mut progress)?);
     }
     finish(&loaded, &dir, started, &stages)
+}
+
+/// The files of a finished or interrupted run that describe the whole run: a new run into the
+/// same folder removes them first, so that a new run that fails leaves its own log and no
+/// summary or checkpoint of the old one beside it.
+const RUN_FILES: [&str; 3] = ["summary.json", crate::checkpoint::FILE_NAME, "run.mcap"];
+
+/// Creates the output folder (after the scene passed every check, so a refused scene touches
+/// nothing) and removes a previous run's [`RUN_FILES`]; returns the names removed. A path that
+/// is not a folder, or one that cannot be created, is invalid input naming `--out` or
+/// `output.dir`.
+fn prepare_output_dir(dir: &Path, from_flag: bool) -> Result<Vec<String>, CouplerError> {
+    let what = if from_flag { "--out" } else { "output.dir (or the default runs/<name>)" };
+    let bad = |detail: String| CouplerError::InvalidInput { what: what.into(), detail };
+    if dir.exists() && !dir.is_dir() {
+        return Err(bad(format!(
+            "{} exists and is not a folder; name a folder (it is created if missing)",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| {
+        bad(format!("cannot create the output folder {}: {e}; name another one", dir.display()))
+    })?;
+    let mut removed = Vec::new();
+    for name in RUN_FILES {
+        let path = dir.join(name);
+        if path.is_file() {
+            std::fs::remove_file(&path).map_err(io_err("removing the previous run's", &path))?;
+            removed.push(name.to_string());
+        }
+    }
+    Ok(removed)
 }
 
 /// `cosim run --resume DIR`: the coupled stage again, from DIR/checkpoint.bin.

@@ -283,7 +283,8 @@ impl SceneSummary {
                 super::ContactModel::Linear => {
                     format!(
                         "linear, k_n = {} N/m, e = {}",
-                        law.normal_stiffness_n_m, law.restitution
+                        crate::error::Num(law.normal_stiffness_n_m),
+                        crate::error::Num(law.restitution)
                     )
                 }
                 super::ContactModel::Hertz => format!(

@@ -5,6 +5,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::f64::consts::PI;
 use std::path::Path;
 
+use crate::error::Num;
+
 use super::derive::{self, Sphere};
 use super::types::*;
 use super::{ClassInfo, Derived, Oscillation, SceneProblem};
@@ -41,7 +43,7 @@ impl Checker {
         if value.is_finite() && value > 0.0 {
             true
         } else {
-            self.err(field, format!("= {value} is out of range (must be > 0): {reason}"));
+            self.err(field, format!("= {} is out of range (must be > 0): {reason}", Num(value)));
             false
         }
     }
@@ -52,7 +54,7 @@ impl Checker {
             value.is_finite() && (if open_lo { value > lo } else { value >= lo }) && value <= hi;
         if !ok {
             let l = if open_lo { "(" } else { "[" };
-            self.err(field, format!("= {value} is out of range {l}{lo}, {hi}]: {reason}"));
+            self.err(field, format!("= {} is out of range {l}{lo}, {hi}]: {reason}", Num(value)));
         }
     }
 
@@ -493,7 +495,15 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
         derived.fluid_dt_s = Some(dt);
         derived.fluid_dt_limit = limit;
         if let Some(dem_dt) = derived.dem_dt_s {
-            let auto = (dt / dem_dt).ceil().max(1.0) as u64;
+            // The run's own rule (`substep::stable_count`), so a scene the check passes is
+            // not refused at the first step.
+            let auto = match crate::substep::stable_count(dt, dem_dt) {
+                Ok(n) => n as u64,
+                Err(e) => {
+                    c.err("dem.normal_stiffness_n_m", e.to_string());
+                    u64::from(u32::MAX)
+                }
+            };
             match (cp.substep_policy, cp.substep_count) {
                 (SubstepPolicy::Fixed, Some(n)) if n > 0 => {
                     let need = (cp.dt_max_s / dem_dt).ceil().max(1.0) as u64;
