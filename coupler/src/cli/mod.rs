@@ -229,10 +229,10 @@ pub enum BenchCommand {
     /// Targets: process ≤ 1.10×, recording every exchange ≤ 1.05×.
     Transport {
         /// Coupling steps per run (of 1 ms).
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
         steps: u64,
         /// Runs of each case.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = at_least_one)]
         repeats: usize,
         /// Print the results as JSON.
         #[arg(long)]
@@ -310,6 +310,15 @@ pub enum SideArg {
     Fluid,
     /// The DEM side.
     Dem,
+}
+
+/// A count of at least 1 (`--repeats`).
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(_) => Err("must be at least 1".into()),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// Runs `cosim` with the process arguments and returns its exit code.
