@@ -6,6 +6,9 @@
 //! cells, spheres exactly touching) are accepted. Source of the limit: D/Δ ≥ 4 is the coarsest
 //! resolution the occupancy of eq. 4 is verified at (coupler/src/scene/validate.rs,
 //! `MIN_CELLS_PER_DIAMETER`; the `occupancy` case reports 9.2e-8 volume error at D/Δ = 4).
+//! Also refused up front: a grid whose estimated memory exceeds what the machine has available
+//! (2.1e9 cells ≈ 500 GB, more than any machine this runs on), which used to pass the check and
+//! abort at the first allocation.
 
 mod hard_common;
 
@@ -114,4 +117,16 @@ fn overlapping_particles_are_refused_with_their_ids() {
     .expect("write bed");
     let s = one_sphere(0.001, "[particles]\nfile = \"bed-overlap.csv\"\n");
     assert_refused(&dir, "overlap-file", &s, &["particles.file", "particles 5 and 9 overlap"]);
+}
+
+#[test]
+fn a_grid_larger_than_the_memory_is_refused_before_the_run() {
+    let dir = scratch("memory");
+    let s = box_scene("too-big", 0.001, [2000, 2000, 520], 1e-3, "", "duration_s = 0.01", "");
+    assert_refused(
+        &dir,
+        "memory",
+        &s,
+        &["domain.cells", "2080000000 cells", "MB this machine has available", "coarsen"],
+    );
 }

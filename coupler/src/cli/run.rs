@@ -51,6 +51,7 @@ pub(super) fn run(
 ) -> Result<Outcome, CouplerError> {
     let started = Instant::now();
     let loaded = scene::load(arg)?;
+    SceneSummary::of(&loaded).check_memory()?;
     let dir = loaded.output_dir(out);
     let replaced = prepare_output_dir(&dir, out.is_some())?;
     let scene_copy = dir.join("scene.toml");

@@ -31,7 +31,9 @@ pub(super) fn show(name: &str) -> Result<Outcome, CouplerError> {
 /// `cosim scene check FILE|NAME`: `ok` and the summary, or every problem.
 pub(super) fn check(arg: &str) -> Result<Outcome, CouplerError> {
     let loaded = scene::load(arg)?;
-    print!("{}", SceneSummary::of(&loaded));
+    let summary = SceneSummary::of(&loaded);
+    summary.check_memory()?;
+    print!("{summary}");
     Ok(Outcome::Ok)
 }
 

@@ -84,7 +84,35 @@ pub struct SceneSummary {
     text: String,
 }
 
+/// Memory this machine can still give, bytes (`MemAvailable` of /proc/meminfo; `None` where
+/// that is not known).
+fn available_memory_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb.saturating_mul(1024))
+}
+
 impl SceneSummary {
+    /// Refuses a scene whose estimated memory exceeds what this machine has available (a run
+    /// would be killed or abort on an allocation), naming both figures and the fix.
+    pub fn check_memory(&self) -> Result<(), crate::CouplerError> {
+        let mb = |b: u64| b as f64 / 1e6;
+        match available_memory_bytes() {
+            Some(avail) if self.memory_bytes > avail => Err(crate::CouplerError::InvalidInput {
+                what: "domain.cells".into(),
+                detail: format!(
+                    "the scene needs ≈ {:.0} MB ({} cells), more than the {:.0} MB this machine \
+                     has available; coarsen domain.cell_size_m or shrink domain.cells",
+                    mb(self.memory_bytes),
+                    self.cell_count,
+                    mb(avail)
+                ),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     /// Summarizes a valid scene.
     pub fn of(l: &LoadedScene) -> Self {
         let s = &l.scene;
