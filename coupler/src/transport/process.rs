@@ -7,9 +7,23 @@
 //! file in the run folder) for the error message when the child dies. A child that exits, hangs
 //! past its timeout or sends something that is not a frame becomes a [`CouplerError::Peer`]
 //! naming the side, the command, the step and the cause; the child is then stopped.
+//!
+//! Every reply is also checked against the run ([`guard`]): its steps against the step asked
+//! for, its particle ids against those of `welcome`, its array lengths, grid sizes and indices
+//! against the grid, and every number against its range (finite; `stable_dt_s` > 0, positive
+//! masses, fractions in (0, 1], positions inside the walls, …). A step, id or size that does not
+//! match is a [`CouplerError::Peer`] of kind `protocol`; a value out of range is a
+//! [`CouplerError::BadMessage`] naming the field and the particle. Either way the child is
+//! stopped.
+//!
+//! Each child is started in a process group of its own, and stopping it kills the whole group
+//! (SIGKILL) before the child is reaped, so nothing it started outlives the run: at a timeout,
+//! at a fault, and at the end of a normal run once the child has said `bye` and exited (or not
+//! within 2 s).
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -115,6 +129,9 @@ struct ChildSide {
     keep_raw: bool,
     /// The last reply as read, when `keep_raw` is set.
     last_raw: wire::RawFrame,
+    /// Whether the child has been reaped: its process group may no longer be signalled (its
+    /// pid, which names the group, could then belong to another process).
+    reaped: bool,
 }
 
 fn timeout(seconds: f64) -> Duration {
@@ -136,6 +153,9 @@ impl ChildSide {
         };
         let mut cmd = Command::new(exe);
         cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        // A group of its own (its pgid is its pid): stopping the child kills everything it
+        // started too (a `sh -c` side's commands, a wrapper's real backend).
+        cmd.process_group(0);
         if let Some(d) = &spec.cwd {
             cmd.current_dir(d);
         }
@@ -145,7 +165,7 @@ impl ChildSide {
         let (Some(stdin), Some(stdout), Some(stderr)) =
             (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
-            let _ = child.kill();
+            kill_and_reap(&mut child);
             return Err(fail("its stdin/stdout/stderr pipes could not be opened".into()));
         };
         // Large pipes: a bulk frame then crosses in a few writes, not one per 64 KB (Linux's
@@ -198,7 +218,7 @@ impl ChildSide {
             }
         });
         if reader.is_err() || errs.is_err() {
-            let _ = child.kill();
+            kill_and_reap(&mut child);
             return Err(fail("cannot start the threads that read its output".into()));
         }
         Ok(Self {
@@ -217,13 +237,72 @@ impl ChildSide {
             checkpoint: false,
             keep_raw: false,
             last_raw: wire::RawFrame::default(),
+            reaped: false,
         })
     }
 
-    /// Kills the child and reaps it (errors ignored: it may have exited already).
+    /// Kills the child's process group, then reaps the child (errors ignored: it may have
+    /// exited already).
     fn stop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if !self.reaped {
+            kill_and_reap(&mut self.child);
+            self.reaped = true;
+        }
+    }
+
+    /// Whether the child has exited, without reaping it (`waitid` with `WNOWAIT`), so that its
+    /// group can still be killed. An error counts as exited: [`Child::wait`] then says why.
+    fn exited(&self) -> bool {
+        use rustix::process::{Pid, WaitId, WaitIdOptions, waitid};
+        if self.reaped {
+            return true;
+        }
+        let opts = WaitIdOptions::EXITED | WaitIdOptions::NOHANG | WaitIdOptions::NOWAIT;
+        !matches!(waitid(WaitId::Pid(Pid::from_child(&self.child)), opts), Ok(None))
+    }
+
+    /// The exit status of a child that has exited: the rest of its group is killed first.
+    fn reap(&mut self) -> String {
+        kill_group(&self.child);
+        self.reaped = true;
+        match self.child.wait() {
+            Ok(st) => describe_status(st),
+            Err(e) => format!("ended, but its status cannot be read: {e}"),
+        }
+    }
+
+    /// Checks a reply to `request` with `check`; a reply that fails is refused and the child
+    /// is stopped.
+    fn check(
+        &mut self,
+        request: &str,
+        reply: &str,
+        check: guard::Check,
+    ) -> Result<(), CouplerError> {
+        let Err(bad) = check else { return Ok(()) };
+        self.stop();
+        self.failed = true;
+        let program = &self.program;
+        Err(match bad {
+            guard::Bad::Value { field, particle, cell, value, rule } => CouplerError::BadMessage {
+                side: self.side,
+                step: self.step,
+                field,
+                particle,
+                cell,
+                value,
+                reason: format!(
+                    "{rule}, in its `{reply}` reply to `{request}` ({program}); the run stops \
+                     here and the child was stopped"
+                ),
+            },
+            guard::Bad::Shape(detail) => self.error(
+                FaultKind::Protocol,
+                format!(
+                    "its `{reply}` reply to `{request}` is refused: {detail}; the child was stopped"
+                ),
+            ),
+        })
     }
 
     fn error(&mut self, kind: FaultKind, detail: String) -> CouplerError {
@@ -249,21 +328,19 @@ impl ChildSide {
         }
     }
 
-    /// Waits up to 5 s for the child to exit after it closed its stdout, and describes how.
+    /// Waits up to 5 s for the child to exit after it closed its stdout, and describes how
+    /// (the rest of its process group is killed either way).
     fn exit_status(&mut self) -> String {
         let t0 = Instant::now();
         loop {
-            match self.child.try_wait() {
-                Ok(Some(st)) => return describe_status(st),
-                Ok(None) if t0.elapsed() < Duration::from_secs(5) => {
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                Ok(None) => {
-                    self.stop();
-                    return "closed its stdout but did not exit; it was killed".into();
-                }
-                Err(e) => return format!("its status cannot be read: {e}"),
+            if self.exited() {
+                return self.reap();
             }
+            if t0.elapsed() >= Duration::from_secs(5) {
+                self.stop();
+                return "closed its stdout but did not exit; it was killed".into();
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
     }
 
@@ -455,6 +532,13 @@ impl ChildSide {
                 if let Err(e) = crate::schema::check_compatible(self.side, &hello.schema_version) {
                     return Err(self.error(FaultKind::Protocol, e.to_string()));
                 }
+                if let Some(g) = &grid {
+                    self.check("hello", "welcome", guard::grid(g))?;
+                }
+                if let Some(p) = &properties {
+                    let ids: Vec<u32> = ctx.particles.iter().map(|p| p.id).collect();
+                    self.check("hello", "welcome", guard::properties(p, &ids))?;
+                }
                 Ok((grid, properties))
             }
             other => Err(self.unexpected("hello", &other, "welcome")),
@@ -487,16 +571,30 @@ impl Drop for ChildSide {
             drop(w);
             let _ = self.lines.recv_timeout(Duration::from_secs(5));
             let t0 = Instant::now();
-            while t0.elapsed() < Duration::from_secs(2) {
-                if let Ok(Some(_)) = self.child.try_wait() {
-                    return;
-                }
+            while t0.elapsed() < Duration::from_secs(2) && !self.exited() {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
         self.stdin = None;
+        // Exited or not: its group goes (whatever it started and left running), then it is
+        // reaped.
         self.stop();
     }
+}
+
+/// SIGKILL to the process group of `child` (its own, from `process_group(0)`): the child and
+/// every process it started that stayed in the group. Call it only before `child` is reaped.
+fn kill_group(child: &Child) {
+    use rustix::process::{Pid, Signal, kill_process_group};
+    // ESRCH (the group is empty already) is the usual error, and harmless.
+    let _ = kill_process_group(Pid::from_child(child), Signal::KILL);
+}
+
+/// Kills the group of `child`, then the child itself, and reaps it.
+fn kill_and_reap(child: &mut Child) {
+    kill_group(child);
+    let _ = child.kill();
+    let _ = child.wait();
 }
 
 /// The fluid side in a child process.
@@ -510,6 +608,8 @@ pub struct FluidProcess {
     relay: Option<Relay>,
     /// Exchange requests relayed so far.
     relayed: u64,
+    /// The run's particle ids (from `start_fluid`), which every `loads.ids` must repeat.
+    ids: Option<Vec<u32>>,
 }
 
 impl FluidProcess {
@@ -523,7 +623,7 @@ impl FluidProcess {
                 "its `welcome` has no `grid`; the fluid side must send its grid".into(),
             ));
         };
-        Ok(Self { child, grid, exchange_req: None, relay: None, relayed: 0 })
+        Ok(Self { child, grid, exchange_req: None, relay: None, relayed: 0, ids: None })
     }
 
     /// Relays the DEM child's replies through `relay` (see [`Relay`]).
@@ -531,11 +631,23 @@ impl FluidProcess {
         self.relay = Some(relay);
     }
 
-    fn exchanged(&mut self, req: &Frame) -> Result<ExchangeReport, CouplerError> {
+    /// Sends `start_fluid` or `exchange` (for kinematics of step `kin_step`) and checks the
+    /// `exchanged` reply.
+    fn exchanged(&mut self, req: &Frame, kin_step: u64) -> Result<ExchangeReport, CouplerError> {
         match self.child.call(req)? {
-            Frame::Exchanged { report } => Ok(report),
+            Frame::Exchanged { report } => self.checked_report(req.kind(), report, kin_step),
             other => Err(self.child.unexpected(req.kind(), &other, "exchanged")),
         }
+    }
+
+    fn checked_report(
+        &mut self,
+        request: &str,
+        report: ExchangeReport,
+        kin_step: u64,
+    ) -> Result<ExchangeReport, CouplerError> {
+        self.child.check(request, "exchanged", guard::report(&report, kin_step))?;
+        Ok(report)
     }
 }
 
@@ -550,11 +662,13 @@ impl FluidBackend for FluidProcess {
         kin: &ParticleKinematics,
         occ: &Occupancy,
     ) -> Result<ExchangeReport, CouplerError> {
-        self.exchanged(&Frame::StartFluid {
+        self.ids = Some(props.ids.as_slice().to_vec());
+        let req = Frame::StartFluid {
             properties: props.clone(),
             kinematics: kin.clone(),
             occupancy: occ.clone(),
-        })
+        };
+        self.exchanged(&req, kin.step)
     }
 
     fn advance(
@@ -564,7 +678,13 @@ impl FluidBackend for FluidProcess {
         self.child.step = ctl.step;
         let req = Frame::AdvanceFluid { control: ctl.clone() };
         match self.child.call(&req)? {
-            Frame::FluidAdvanced { loads, diagnostics } => Ok((loads, diagnostics)),
+            Frame::FluidAdvanced { loads, diagnostics } => {
+                let ids = self.ids.as_deref();
+                let check = guard::loads(&loads, ids, ctl.step)
+                    .and_then(|()| guard::fluid_diagnostics(&diagnostics, ctl.step));
+                self.child.check(req.kind(), "fluid_advanced", check)?;
+                Ok((loads, diagnostics))
+            }
             other => Err(self.child.unexpected(req.kind(), &other, "fluid_advanced")),
         }
     }
@@ -585,7 +705,9 @@ impl FluidBackend for FluidProcess {
                 sent?;
                 self.relayed += 1;
                 return match self.child.recv("exchange", self.child.step_timeout)? {
-                    Frame::Exchanged { report } => Ok(report),
+                    Frame::Exchanged { report } => {
+                        self.checked_report("exchange", report, kin.step)
+                    }
                     other => Err(self.child.unexpected("exchange", &other, "exchanged")),
                 };
             }
@@ -598,7 +720,7 @@ impl FluidBackend for FluidProcess {
             }
             _ => Frame::Exchange { kinematics: kin.clone(), occupancy: occ.clone() },
         };
-        let r = self.exchanged(&req);
+        let r = self.exchanged(&req, kin.step);
         self.exchange_req = Some(req);
         r
     }
@@ -610,7 +732,11 @@ impl FluidBackend for FluidProcess {
     fn snapshot(&mut self, step: u64) -> Result<FluidSnapshot, CouplerError> {
         let req = Frame::Snapshot { step };
         match self.child.call(&req)? {
-            Frame::FluidSnapshot { snapshot } => Ok(snapshot),
+            Frame::FluidSnapshot { snapshot } => {
+                let check = guard::snapshot(&snapshot, step, &self.grid);
+                self.child.check(req.kind(), "fluid_snapshot", check)?;
+                Ok(snapshot)
+            }
             other => Err(self.child.unexpected(req.kind(), &other, "fluid_snapshot")),
         }
     }
@@ -750,6 +876,8 @@ pub struct DemProcess {
     child: ChildSide,
     props: ParticleProperties,
     relay: Option<Relay>,
+    /// The fluid grid of `start_dem`: the occupancy's sizes and the walls of the positions.
+    grid: Option<GridDescription>,
 }
 
 impl DemProcess {
@@ -763,13 +891,28 @@ impl DemProcess {
                 "its `welcome` has no `properties`; the DEM side must send them".into(),
             ));
         };
-        Ok(Self { child, props, relay: None })
+        Ok(Self { child, props, relay: None, grid: None })
     }
 
     /// Offers each `dem_advanced` reply to the fluid child through `relay` (see [`Relay`]).
     pub fn relay_to(&mut self, relay: Relay) {
         self.child.keep_raw = true;
         self.relay = Some(relay);
+    }
+
+    /// Checks the kinematics and occupancy of a reply (of step `step` when given).
+    fn check_state(
+        &self,
+        kin: &ParticleKinematics,
+        occ: &Occupancy,
+        step: Option<u64>,
+    ) -> guard::Check {
+        let ids = self.props.ids.as_slice();
+        guard::kinematics(kin, ids, step, self.grid.as_ref())?;
+        match &self.grid {
+            Some(g) => guard::occupancy(occ, ids, step, g),
+            None => Ok(()),
+        }
     }
 }
 
@@ -782,9 +925,15 @@ impl DemBackend for DemProcess {
         &mut self,
         grid: &GridDescription,
     ) -> Result<(ParticleKinematics, Occupancy), CouplerError> {
+        self.grid = Some(grid.clone());
         let req = Frame::StartDem { grid: grid.clone() };
         match self.child.call(&req)? {
-            Frame::DemStarted { kinematics, occupancy } => Ok((kinematics, occupancy)),
+            Frame::DemStarted { kinematics, occupancy } => {
+                // The start's steps are not checked: 0, or the step of a resumed run.
+                let check = self.check_state(&kinematics, &occupancy, None);
+                self.child.check(req.kind(), "dem_started", check)?;
+                Ok((kinematics, occupancy))
+            }
             other => Err(self.child.unexpected(req.kind(), &other, "dem_started")),
         }
     }
@@ -798,6 +947,10 @@ impl DemBackend for DemProcess {
         let req = Frame::AdvanceDem { control: ctl.clone(), loads: loads.clone() };
         match self.child.call(&req)? {
             Frame::DemAdvanced { kinematics, occupancy, diagnostics } => {
+                let check = self
+                    .check_state(&kinematics, &occupancy, Some(ctl.step + 1))
+                    .and_then(|()| guard::dem_diagnostics(&diagnostics, ctl));
+                self.child.check(req.kind(), "dem_advanced", check)?;
                 if let Some(relay) = &self.relay {
                     let mut slot = relay.0.lock().unwrap_or_else(|p| p.into_inner());
                     let r = slot.get_or_insert_with(RelayFrame::default);
@@ -815,5 +968,425 @@ impl DemBackend for DemProcess {
 
     fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
         self.child.restore_state(state)
+    }
+}
+
+/// The checks of a child's replies against the protocol and the run (PROTOCOL.md, "Errors"):
+/// steps, ids, lengths, grid sizes and indices ([`Bad::Shape`]), and the range of every number
+/// ([`Bad::Value`]).
+mod guard {
+    use std::collections::BTreeMap;
+
+    use crate::backend::{ExchangeReport, GridDescription, ParticleProperties};
+    use crate::occupancy::Location;
+    use crate::schema::snapshot::FluidSnapshot;
+    use crate::schema::{
+        DemDiagnostics, FluidDiagnostics, HydroLoads, Occupancy, ParticleKinematics,
+        SparseFractions, StepControl,
+    };
+
+    /// Why a reply is refused.
+    #[derive(Debug)]
+    pub(super) enum Bad {
+        /// A number outside its range (NaN, ±∞, or a bound the protocol sets).
+        Value {
+            /// The field, e.g. `report.stable_dt_s`.
+            field: String,
+            /// The particle id, for a per-particle array.
+            particle: Option<u32>,
+            /// The cell `[i, j, k]`, for an occupancy entry.
+            cell: Option<[u32; 3]>,
+            /// The value.
+            value: f64,
+            /// What it must be.
+            rule: String,
+        },
+        /// A step, id, length, grid size or index that does not match the run.
+        Shape(String),
+    }
+
+    /// The outcome of a check.
+    pub(super) type Check = Result<(), Bad>;
+
+    /// The range a number must lie in.
+    #[derive(Clone, Copy)]
+    enum Range {
+        /// Finite.
+        Finite,
+        /// Finite and ≥ 0.
+        NonNegative,
+        /// Finite and > 0.
+        Positive,
+        /// > 0, or +∞ (no limit).
+        PositiveOrInfinite,
+    }
+
+    impl Range {
+        fn holds(self, v: f64) -> bool {
+            match self {
+                Range::Finite => v.is_finite(),
+                Range::NonNegative => v.is_finite() && v >= 0.0,
+                Range::Positive => v.is_finite() && v > 0.0,
+                Range::PositiveOrInfinite => v > 0.0,
+            }
+        }
+
+        /// What a value `v` that fails breaks.
+        fn rule(self, v: f64) -> String {
+            match self {
+                _ if v.is_nan() => "not a number".into(),
+                Range::Finite => "not finite".into(),
+                Range::PositiveOrInfinite => "it must be > 0 (or \"Infinity\": no limit)".into(),
+                _ if !v.is_finite() => "not finite".into(),
+                Range::NonNegative => "it must be ≥ 0".into(),
+                Range::Positive => "it must be > 0".into(),
+            }
+        }
+    }
+
+    fn value(field: &str, particle: Option<u32>, v: f64, rule: String) -> Bad {
+        Bad::Value { field: field.into(), particle, cell: None, value: v, rule }
+    }
+
+    fn scalar(field: &str, v: f64, range: Range) -> Check {
+        if range.holds(v) { Ok(()) } else { Err(value(field, None, v, range.rule(v))) }
+    }
+
+    fn vector(field: &str, v: &[f64], range: Range) -> Check {
+        match v.iter().find(|&&x| !range.holds(x)) {
+            Some(&x) => Err(value(field, None, x, range.rule(x))),
+            None => Ok(()),
+        }
+    }
+
+    /// `per` values per particle, in the order of `ids`.
+    fn per_particle(field: &str, v: &[f64], per: usize, ids: &[u32], range: Range) -> Check {
+        match v.iter().position(|&x| !range.holds(x)) {
+            Some(i) => {
+                let id = ids.get(i / per.max(1)).copied();
+                Err(value(field, id, v[i], range.rule(v[i])))
+            }
+            None => Ok(()),
+        }
+    }
+
+    fn times(field: &str, t: &BTreeMap<String, f64>) -> Check {
+        match t.iter().find(|(_, v)| !Range::NonNegative.holds(**v)) {
+            Some((k, &v)) => {
+                Err(value(&format!("{field}.{k}"), None, v, Range::NonNegative.rule(v)))
+            }
+            None => Ok(()),
+        }
+    }
+
+    fn step(field: &str, got: u64, want: u64, what: &str) -> Check {
+        if got == want {
+            Ok(())
+        } else {
+            Err(Bad::Shape(format!("{field} is {got}, it must be {want} ({what})")))
+        }
+    }
+
+    fn len(field: &str, got: usize, want: usize, what: &str) -> Check {
+        if got == want {
+            Ok(())
+        } else {
+            Err(Bad::Shape(format!("{field} has {got} values, it must have {want} ({what})")))
+        }
+    }
+
+    /// The ids of a reply must be the run's, in the run's order.
+    fn same_ids(field: &str, got: &[u32], run: &[u32]) -> Check {
+        if got == run {
+            return Ok(());
+        }
+        let agreed = "a reply lists the particle ids of `welcome` (properties.ids), in that order";
+        match got.iter().zip(run).position(|(a, b)| a != b) {
+            Some(i) => Err(Bad::Shape(format!(
+                "{field}[{i}] is {}, where the run has particle {}: {agreed}",
+                got[i], run[i]
+            ))),
+            None => Err(Bad::Shape(format!(
+                "{field} has {} particles, the run has {}: {agreed}",
+                got.len(),
+                run.len()
+            ))),
+        }
+    }
+
+    /// The fluid's grid in `welcome`.
+    pub(super) fn grid(g: &GridDescription) -> Check {
+        if g.n.contains(&0) {
+            return Err(Bad::Shape(format!("grid.n is {:?}: every axis needs a cell", g.n)));
+        }
+        // Face grids have one more point on an axis: every cell index must fit 32 bits.
+        let faces: u64 = g.n.iter().map(|&c| u64::from(c) + 1).product();
+        if faces > u64::from(u32::MAX) {
+            return Err(Bad::Shape(format!(
+                "grid.n is {:?}: more cells than a 32-bit cell index can name",
+                g.n
+            )));
+        }
+        scalar("grid.spacing_m", g.spacing_m, Range::Positive)?;
+        vector("grid.origin_m", &g.origin_m, Range::Finite)
+    }
+
+    /// The DEM's particle properties in `welcome`: the particles of `hello` (`run_ids`), each
+    /// once, with a positive density, volume and mass.
+    pub(super) fn properties(p: &ParticleProperties, run_ids: &[u32]) -> Check {
+        let ids = p.ids.as_slice();
+        let n = ids.len();
+        if n != run_ids.len() {
+            return Err(Bad::Shape(format!(
+                "properties.ids has {n} particles, `hello` sent {}",
+                run_ids.len()
+            )));
+        }
+        let mut sorted = ids.to_vec();
+        sorted.sort_unstable();
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(Bad::Shape(format!("properties.ids holds particle {} twice", w[0])));
+        }
+        let mut known = run_ids.to_vec();
+        known.sort_unstable();
+        if let Some(id) = ids.iter().find(|id| known.binary_search(id).is_err()) {
+            return Err(Bad::Shape(format!(
+                "properties.ids holds particle {id}, which is not a particle of `hello`"
+            )));
+        }
+        let one_each = "one per particle";
+        len("properties.density_kg_m3", p.density_kg_m3.len(), n, one_each)?;
+        len("properties.volume_m3", p.volume_m3.len(), n, one_each)?;
+        len("properties.mass_kg", p.mass_kg.len(), n, one_each)?;
+        per_particle("properties.density_kg_m3", &p.density_kg_m3, 1, ids, Range::Positive)?;
+        per_particle("properties.volume_m3", &p.volume_m3, 1, ids, Range::Positive)?;
+        per_particle("properties.mass_kg", &p.mass_kg, 1, ids, Range::Positive)?;
+        scalar("properties.stable_dt_sub_s", p.stable_dt_sub_s, Range::PositiveOrInfinite)
+    }
+
+    /// Kinematics of the run's particles `ids` (at step `want_step` when given): finite, unit
+    /// quaternions, and centres inside the walls of `grid` (an axis with walls; a periodic
+    /// axis takes any finite coordinate, by minimum image).
+    pub(super) fn kinematics(
+        k: &ParticleKinematics,
+        ids: &[u32],
+        want_step: Option<u64>,
+        grid: Option<&GridDescription>,
+    ) -> Check {
+        if let Some(s) = want_step {
+            step("kinematics.step", k.step, s, "the state at the end of the step asked for")?;
+        }
+        same_ids("kinematics.ids", k.ids.as_slice(), ids)?;
+        let n = ids.len();
+        let fields = [
+            ("kinematics.positions_m", &k.positions_m, 3),
+            ("kinematics.velocities_m_s", &k.velocities_m_s, 3),
+            ("kinematics.angular_velocities_rad_s", &k.angular_velocities_rad_s, 3),
+            ("kinematics.orientations", &k.orientations, 4),
+        ];
+        for (field, v, per) in fields {
+            len(field, v.len(), per * n, &format!("{per} per particle"))?;
+        }
+        for (field, v, per) in fields {
+            per_particle(field, v, per, ids, Range::Finite)?;
+        }
+        for (p, q) in k.orientations.chunks_exact(4).enumerate() {
+            let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > 1e-6 {
+                let rule = "the length of its quaternion; an orientation is a unit quaternion";
+                return Err(value("kinematics.orientations", Some(ids[p]), norm, rule.into()));
+            }
+        }
+        let Some(g) = grid else { return Ok(()) };
+        for (p, x) in k.positions_m.chunks_exact(3).enumerate() {
+            for a in (0..3).filter(|&a| !g.periodic[a]) {
+                let lo = g.origin_m[a];
+                let hi = lo + f64::from(g.n[a]) * g.spacing_m;
+                if !(lo <= x[a] && x[a] <= hi) {
+                    let axis = ["x", "y", "z"][a];
+                    let rule = format!(
+                        "the centre is outside the fluid domain: {axis} must be in [{lo}, {hi}] m \
+                         (the {axis} axis has walls)"
+                    );
+                    return Err(value("kinematics.positions_m", Some(ids[p]), x[a], rule));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Occupancy on `g` of the run's particles `ids` (at step `want_step` when given): the
+    /// grid's sizes, particle and cell indices in range, fractions in (0, 1].
+    pub(super) fn occupancy(
+        o: &Occupancy,
+        ids: &[u32],
+        want_step: Option<u64>,
+        g: &GridDescription,
+    ) -> Check {
+        if let Some(s) = want_step {
+            step("occupancy.step", o.step, s, "the occupancy at the end of the step asked for")?;
+        }
+        let spec = g.spec();
+        let lists = [
+            ("centre", &o.centre, Location::Centre),
+            ("face_x", &o.face_x, Location::Face(0)),
+            ("face_y", &o.face_y, Location::Face(1)),
+            ("face_z", &o.face_z, Location::Face(2)),
+        ];
+        for (name, s, loc) in lists {
+            let dims = spec.dims(loc).map(|d| d as u32);
+            if s.dims != dims {
+                return Err(Bad::Shape(format!(
+                    "occupancy.{name}.dims is {:?}, the fluid grid's {name} locations are {dims:?}",
+                    s.dims
+                )));
+            }
+            fractions(name, s, ids)?;
+        }
+        Ok(())
+    }
+
+    fn fractions(name: &str, s: &SparseFractions, ids: &[u32]) -> Check {
+        let (parts, cells, f) = (s.particle.as_slice(), s.cell.as_slice(), s.fraction.as_slice());
+        if parts.len() != f.len() || cells.len() != f.len() {
+            return Err(Bad::Shape(format!(
+                "occupancy.{name} has {} particles, {} cells and {} fractions",
+                parts.len(),
+                cells.len(),
+                f.len()
+            )));
+        }
+        let n = ids.len() as u64;
+        let ncell: u64 = s.dims.iter().map(|&d| u64::from(d)).product();
+        // A block at a time without branches, then the first bad entry of the bad block.
+        let fine = |e: usize| {
+            (u64::from(parts[e]) < n) & (u64::from(cells[e]) < ncell) & (f[e] > 0.0) & (f[e] <= 1.0)
+        };
+        const BLOCK: usize = 256;
+        let bad_block = (0..f.len().div_ceil(BLOCK)).find(|b| {
+            !(b * BLOCK..((b + 1) * BLOCK).min(f.len())).fold(true, |ok, e| ok & fine(e))
+        });
+        let Some(e) = bad_block.and_then(|b| (b * BLOCK..f.len()).find(|&e| !fine(e))) else {
+            return Ok(());
+        };
+        if u64::from(parts[e]) >= n {
+            return Err(Bad::Shape(format!(
+                "occupancy.{name}: entry {e} names particle index {}, the run has {n} particles",
+                parts[e]
+            )));
+        }
+        if u64::from(cells[e]) >= ncell {
+            return Err(Bad::Shape(format!(
+                "occupancy.{name}: entry {e} names cell {}, the grid's {name} locations are \
+                 {:?} ({ncell} cells)",
+                cells[e], s.dims
+            )));
+        }
+        let [nx, ny, _] = s.dims;
+        let c = cells[e];
+        let rule = if f[e].is_finite() {
+            "out of (0, 1]: an occupancy fraction is the covered share of a control volume"
+        } else {
+            "not finite"
+        };
+        Err(Bad::Value {
+            field: format!("occupancy.{name}.fraction"),
+            particle: ids.get(parts[e] as usize).copied(),
+            cell: Some([c % nx, (c / nx) % ny, c / (nx * ny)]),
+            value: f[e],
+            rule: rule.into(),
+        })
+    }
+
+    /// The DEM's diagnostics of the step `ctl`.
+    pub(super) fn dem_diagnostics(d: &DemDiagnostics, ctl: &StepControl) -> Check {
+        step("diagnostics.step", d.step, ctl.step, "the step asked for")?;
+        if d.n_sub != ctl.n_sub {
+            return Err(Bad::Shape(format!(
+                "diagnostics.n_sub is {}, the request asked for {} sub-steps",
+                d.n_sub, ctl.n_sub
+            )));
+        }
+        scalar("diagnostics.max_overlap_ratio", d.max_overlap_ratio, Range::NonNegative)?;
+        times("diagnostics.stage_time_s", &d.stage_time_s)
+    }
+
+    /// The fluid's loads of step `want_step`, for the run's particles `ids` (once known).
+    pub(super) fn loads(l: &HydroLoads, ids: Option<&[u32]>, want_step: u64) -> Check {
+        step("loads.step", l.step, want_step, "the step asked for")?;
+        let ids = match ids {
+            Some(ids) => {
+                same_ids("loads.ids", l.ids.as_slice(), ids)?;
+                ids
+            }
+            None => l.ids.as_slice(),
+        };
+        let n = ids.len();
+        len("loads.force_n", l.force_n.len(), 3 * n, "3 per particle")?;
+        len("loads.torque_n_m", l.torque_n_m.len(), 3 * n, "3 per particle")?;
+        per_particle("loads.force_n", &l.force_n, 3, ids, Range::Finite)?;
+        per_particle("loads.torque_n_m", &l.torque_n_m, 3, ids, Range::Finite)
+    }
+
+    /// The fluid's diagnostics of step `want_step`.
+    pub(super) fn fluid_diagnostics(d: &FluidDiagnostics, want_step: u64) -> Check {
+        step("diagnostics.step", d.step, want_step, "the step asked for")?;
+        scalar("diagnostics.cfl", d.cfl, Range::NonNegative)?;
+        scalar("diagnostics.max_div_1_s", d.max_div_1_s, Range::NonNegative)?;
+        scalar("diagnostics.poisson_residual", d.poisson_residual, Range::NonNegative)?;
+        scalar("diagnostics.ke_j", d.ke_j, Range::NonNegative)?;
+        times("diagnostics.stage_time_s", &d.stage_time_s)
+    }
+
+    /// The fluid's report of the exchange with kinematics of step `kin_step`.
+    pub(super) fn report(r: &ExchangeReport, kin_step: u64) -> Check {
+        step("report.step", r.step, kin_step, "the step of the kinematics it was sent")?;
+        vector("report.handover_kg_m_s", &r.handover_kg_m_s, Range::Finite)?;
+        vector("report.state_change_kg_m_s", &r.state_change_kg_m_s, Range::Finite)?;
+        vector("report.source_defect_kg_m_s", &r.source_defect_kg_m_s, Range::Finite)?;
+        scalar("report.stable_dt_s", r.stable_dt_s, Range::PositiveOrInfinite)?;
+        scalar("report.wall_s", r.wall_s, Range::NonNegative)
+    }
+
+    /// The fluid's snapshot of step `want_step` on its grid `g`: padded arrays whose cells are
+    /// finite, with a positive density (the padding is not looked at).
+    pub(super) fn snapshot(s: &FluidSnapshot, want_step: u64, g: &GridDescription) -> Check {
+        step("snapshot.step", s.step, want_step, "the step asked for")?;
+        if s.n != g.n {
+            return Err(Bad::Shape(format!(
+                "snapshot.n is {:?}, the fluid grid of `welcome` has {:?}",
+                s.n, g.n
+            )));
+        }
+        let arrays = [
+            ("snapshot.velocity_x_m_s", &s.velocity_x_m_s, Range::Finite),
+            ("snapshot.velocity_y_m_s", &s.velocity_y_m_s, Range::Finite),
+            ("snapshot.velocity_z_m_s", &s.velocity_z_m_s, Range::Finite),
+            ("snapshot.pressure_pa", &s.pressure_pa, Range::Finite),
+            ("snapshot.density_kg_m3", &s.density_kg_m3, Range::Positive),
+        ];
+        let padded = s.padded_len();
+        for (field, a, _) in arrays {
+            len(field, a.len(), padded, "the padded layout, (nx+2)(ny+2)(nz+2)")?;
+        }
+        let [nx, ny, nz] = s.n.map(|c| c as usize);
+        for (field, a, range) in arrays {
+            for k in 0..nz {
+                for j in 0..ny {
+                    let row = 1 + (nx + 2) * ((j + 1) + (ny + 2) * (k + 1));
+                    if let Some(i) = a[row..row + nx].iter().position(|&v| !range.holds(v)) {
+                        let v = a[row + i];
+                        return Err(Bad::Value {
+                            field: field.into(),
+                            particle: None,
+                            cell: Some([i as u32, j as u32, k as u32]),
+                            value: v,
+                            rule: range.rule(v),
+                        });
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 }
