@@ -9,6 +9,11 @@
 //! streaming (one reader thread per log, a few steps in memory), and also notes different
 //! scenes, metadata and truncation.
 //!
+//! A comparison is only `equal` if something was compared and nothing was left out: no common
+//! step at all ("NOTHING COMPARED"), or steps a damaged log lost or holds only in part (a chunk
+//! that failed its CRC, see [`crate::record::reader::Damage`]; "INCOMPLETE", listed in
+//! [`CompareReport::not_compared`]) make it unequal, so `cosim diff` exits with status 1.
+//!
 //! Not compared: wall-clock stage timings of the diagnostics (`stage_time_s`, they differ
 //! between any two runs), handshakes (`/coupling/hello`) and the Foxglove visualisation
 //! channels (derived from the kinematics, which are compared).
@@ -20,6 +25,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::CouplerError;
+use crate::record::reader::Damage;
 use crate::record::writer::{METADATA_NAME, SCENE_ATTACHMENT};
 use crate::record::{LogEvent, ReadOutcome, read_log};
 use crate::schema::{
@@ -274,6 +280,32 @@ pub struct FieldStats {
 /// Inclusive ranges of steps, `[first, last]`.
 pub type StepRanges = Vec<[u64; 2]>;
 
+/// Steps that could not be compared, or not in full, because a log is damaged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NotCompared {
+    /// The damaged log (its label: `A`, `B`, or `log` in replay).
+    pub log: String,
+    /// The steps (empty when the messages the damage lost belong to no step the comparison
+    /// saw).
+    pub steps: StepRanges,
+    /// The damage: where it is and what failed.
+    pub reason: String,
+}
+
+/// The outcome of a comparison in one word.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Equal within the tolerance, every step compared.
+    Identical,
+    /// A value differs (or, if required, a step or message is on one side only).
+    Different,
+    /// Nothing differs, but steps of a damaged log could not be compared.
+    Incomplete,
+    /// No step is in both logs.
+    NothingCompared,
+}
+
 /// What a comparison found.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CompareReport {
@@ -285,8 +317,11 @@ pub struct CompareReport {
     pub tolerance: Tolerance,
     /// Channels compared (topics).
     pub channels: Vec<String>,
-    /// No difference beyond the tolerance (and, if required, the same steps on both sides).
+    /// No difference beyond the tolerance (and, if required, the same steps on both sides),
+    /// at least one step compared, and no step left out because a log is damaged.
     pub equal: bool,
+    /// Why `equal` is what it is.
+    pub verdict: Verdict,
     /// Steps present on both sides (compared).
     pub common_steps: u64,
     /// Steps in which something differs.
@@ -301,6 +336,9 @@ pub struct CompareReport {
     pub steps_only_in_a: StepRanges,
     /// Steps on side B only.
     pub steps_only_in_b: StepRanges,
+    /// Steps left out because a log is damaged (any makes the comparison unequal).
+    #[serde(default)]
+    pub not_compared: Vec<NotCompared>,
     /// Things worth knowing that are not value differences (different scenes, metadata,
     /// truncated logs, channels present on one side only).
     pub notes: Vec<String>,
@@ -323,6 +361,7 @@ pub struct Comparator {
     only_b: StepRanges,
     notes: Vec<String>,
     step_differs: bool,
+    not_compared: Vec<NotCompared>,
 }
 
 impl Comparator {
@@ -356,6 +395,7 @@ impl Comparator {
             only_b: Vec::new(),
             notes: Vec::new(),
             step_differs: false,
+            not_compared: Vec::new(),
         })
     }
 
@@ -377,6 +417,63 @@ impl Comparator {
     /// Records that `step` exists on side B only.
     pub fn only_in_b(&mut self, step: u64) {
         push_range(&mut self.only_b, step);
+    }
+
+    /// Records that `steps` of the damaged log `log` (a label) could not be compared, or not in
+    /// full, because of `reason`; the comparison is then not equal. Empty `steps`: the damage
+    /// lost messages of no known step (still not equal).
+    pub fn not_compared(&mut self, log: &str, steps: &[[u64; 2]], reason: &str) {
+        match self.not_compared.iter_mut().find(|n| n.log == log && n.reason == reason) {
+            Some(n) => {
+                n.steps.extend_from_slice(steps);
+                n.steps = merge_ranges(std::mem::take(&mut n.steps));
+            }
+            None => self.not_compared.push(NotCompared {
+                log: log.to_string(),
+                steps: merge_ranges(steps.to_vec()),
+                reason: reason.to_string(),
+            }),
+        }
+    }
+
+    /// Moves the steps found on one side only that lie strictly between `after` and `before`
+    /// (`None`: unbounded) to the steps not compared: the other log, `damaged` (side B when
+    /// `damaged_is_b`), lost them to damage. Returns the steps moved.
+    fn lost_to_damage(
+        &mut self,
+        damaged_is_b: bool,
+        after: Option<u64>,
+        before: Option<u64>,
+        log: &str,
+        reason: &str,
+    ) -> StepRanges {
+        let ranges = if damaged_is_b { &mut self.only_a } else { &mut self.only_b };
+        let lo = after.map_or(Some(0), |s| s.checked_add(1));
+        let hi = before.map_or(Some(u64::MAX), |s| s.checked_sub(1));
+        let (Some(lo), Some(hi)) = (lo, hi) else { return Vec::new() };
+        if lo > hi {
+            return Vec::new();
+        }
+        let mut kept = Vec::new();
+        let mut moved = Vec::new();
+        for &[a, b] in ranges.iter() {
+            if b < lo || a > hi {
+                kept.push([a, b]);
+                continue;
+            }
+            if a < lo {
+                kept.push([a, lo - 1]);
+            }
+            moved.push([a.max(lo), b.min(hi)]);
+            if b > hi {
+                kept.push([hi + 1, b]);
+            }
+        }
+        *ranges = kept;
+        if !moved.is_empty() {
+            self.not_compared(log, &moved, reason);
+        }
+        moved
     }
 
     /// Compares the messages of one coupling step (in any order; messages of channels not
@@ -412,6 +509,14 @@ impl Comparator {
         if self.step_differs {
             self.differing_steps += 1;
         }
+    }
+
+    /// Whether both sides hold as many messages of every compared channel.
+    fn same_messages(&self, a: &[Message], b: &[Message]) -> bool {
+        self.channels.iter().all(|&c| {
+            a.iter().filter(|m| m.channel() == c).count()
+                == b.iter().filter(|m| m.channel() == c).count()
+        })
     }
 
     fn missing_message(&mut self, ci: usize, step: u64, in_a: bool, in_b: bool) {
@@ -498,17 +603,32 @@ impl Comparator {
     }
 
     /// The report. `equal` is false when a value differs, or (with
-    /// [`CompareOptions::require_same_steps`]) when a step or message is on one side only.
+    /// [`CompareOptions::require_same_steps`]) when a step or message is on one side only, or
+    /// when no step was compared, or when steps were left out because a log is damaged
+    /// ([`Comparator::not_compared`]).
     pub fn finish(self) -> CompareReport {
         let one_sided =
             !self.only_a.is_empty() || !self.only_b.is_empty() || self.missing_messages > 0;
-        let equal = self.differing_values == 0 && !(self.options.require_same_steps && one_sided);
+        // No common step says more than "steps on one side only" (which it implies).
+        let verdict = if self.differing_values > 0 {
+            Verdict::Different
+        } else if self.common_steps == 0 {
+            Verdict::NothingCompared
+        } else if self.options.require_same_steps && one_sided {
+            Verdict::Different
+        } else if !self.not_compared.is_empty() {
+            Verdict::Incomplete
+        } else {
+            Verdict::Identical
+        };
+        let equal = verdict == Verdict::Identical;
         CompareReport {
             label_a: self.options.label_a,
             label_b: self.options.label_b,
             tolerance: self.options.tolerance,
             channels: self.channels.iter().map(|c| c.topic().to_string()).collect(),
             equal,
+            verdict,
             common_steps: self.common_steps,
             differing_steps: self.differing_steps,
             differing_values: self.differing_values,
@@ -516,9 +636,37 @@ impl Comparator {
             fields: self.fields.into_values().collect(),
             steps_only_in_a: self.only_a,
             steps_only_in_b: self.only_b,
+            not_compared: self.not_compared,
             notes: self.notes,
         }
     }
+}
+
+/// Sorts and merges overlapping or adjacent ranges.
+fn merge_ranges(mut ranges: StepRanges) -> StepRanges {
+    ranges.sort_unstable();
+    let mut out: StepRanges = Vec::with_capacity(ranges.len());
+    for [a, b] in ranges {
+        match out.last_mut() {
+            Some(r) if a <= r[1].saturating_add(1) => r[1] = r[1].max(b),
+            _ => out.push([a, b]),
+        }
+    }
+    out
+}
+
+/// `log A` for a label of a pair of logs, `the log` for the single log of a replay.
+fn log_name(label: &str) -> String {
+    if label == "log" { "the log".to_string() } else { format!("log {label}") }
+}
+
+/// `0..=4, 7, 9..=12`.
+fn show_ranges(ranges: &[[u64; 2]]) -> String {
+    ranges
+        .iter()
+        .map(|r| if r[0] == r[1] { r[0].to_string() } else { format!("{}..={}", r[0], r[1]) })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn push_range(ranges: &mut StepRanges, step: u64) {
@@ -911,24 +1059,57 @@ impl CompareReport {
         } else {
             format!("abs {:e}, rel {:e}", self.tolerance.abs, self.tolerance.rel)
         };
-        let verdict = if self.equal { "IDENTICAL" } else { "DIFFERENT" };
-        let _ = writeln!(
-            o,
-            "{verdict} ({tol}): {} common steps, {} differ; {} differing values",
-            self.common_steps, self.differing_steps, self.differing_values
-        );
+        if self.verdict == Verdict::NothingCompared {
+            let _ = writeln!(
+                o,
+                "NOTHING COMPARED ({tol}): no step is in both logs, so nothing could be \
+                 compared (exit status 1)"
+            );
+        } else if self.verdict == Verdict::Incomplete {
+            let _ = writeln!(
+                o,
+                "INCOMPLETE ({tol}): {} common steps compared, {} differ; {} differing values; \
+                 but steps of a damaged log could not be compared (exit status 1)",
+                self.common_steps, self.differing_steps, self.differing_values
+            );
+        } else {
+            let verdict = if self.equal { "IDENTICAL" } else { "DIFFERENT" };
+            let _ = writeln!(
+                o,
+                "{verdict} ({tol}): {} common steps, {} differ; {} differing values",
+                self.common_steps, self.differing_steps, self.differing_values
+            );
+        }
+        for n in &self.not_compared {
+            if n.steps.is_empty() {
+                let _ = writeln!(
+                    o,
+                    "not compared: messages of {} that belong to no step seen, lost where it \
+                     is damaged: {}",
+                    log_name(&n.log),
+                    n.reason
+                );
+            } else {
+                let _ = writeln!(
+                    o,
+                    "not compared: {} {} of {}, lost or incomplete where it is damaged: {}",
+                    if n.steps.len() == 1 && n.steps[0][0] == n.steps[0][1] {
+                        "step"
+                    } else {
+                        "steps"
+                    },
+                    show_ranges(&n.steps),
+                    log_name(&n.log),
+                    n.reason
+                );
+            }
+        }
         if let Some(d) = &self.first {
             let _ = writeln!(o, "first difference: {}", d.describe(la, lb));
         }
         for (label, ranges) in [(la, &self.steps_only_in_a), (lb, &self.steps_only_in_b)] {
             if !ranges.is_empty() {
-                let list: Vec<String> = ranges
-                    .iter()
-                    .map(|r| {
-                        if r[0] == r[1] { r[0].to_string() } else { format!("{}..={}", r[0], r[1]) }
-                    })
-                    .collect();
-                let _ = writeln!(o, "steps only in {label}: {}", list.join(", "));
+                let _ = writeln!(o, "steps only in {label}: {}", show_ranges(ranges));
             }
         }
         if !self.fields.is_empty() {
@@ -971,6 +1152,17 @@ impl fmt::Display for CompareReport {
 struct StepBatch {
     step: u64,
     messages: Vec<Message>,
+    /// Read next to a damaged stretch: some of its messages may be lost.
+    damaged: bool,
+}
+
+/// A damaged stretch of a log and the steps around it.
+struct DamageWindow {
+    damage: Damage,
+    /// The highest step of a message read before it.
+    max_step_before: Option<u64>,
+    /// The step of the first message read after it.
+    first_step_after: Option<u64>,
 }
 
 /// What a log says besides its messages.
@@ -981,6 +1173,7 @@ struct LogFacts {
     cosim_topics: BTreeSet<String>,
     other_topics: BTreeSet<String>,
     steps_out_of_order: u64,
+    damage: Vec<DamageWindow>,
     outcome: Option<ReadOutcome>,
 }
 
@@ -992,11 +1185,29 @@ fn read_batches(
     let mut facts = LogFacts::default();
     let mut pending: std::collections::BTreeMap<u64, StepBatch> = std::collections::BTreeMap::new();
     let mut last_sent: Option<u64> = None;
+    let mut max_seen: Option<u64> = None;
+    // Damage windows still waiting for their first message, and the last step whose batch
+    // may lack messages lost to damage (the first step after it and the next).
+    let mut awaiting: Vec<usize> = Vec::new();
+    let mut damaged_until: Option<u64> = None;
     let shown = path.display().to_string();
     let stopped =
         || CouplerError::InvalidInput { what: "comparison".into(), detail: "stopped".into() };
     let outcome = read_log(path, |event| {
         match event {
+            LogEvent::Damaged(d) => {
+                if !d.in_summary {
+                    for b in pending.values_mut() {
+                        b.damaged = true;
+                    }
+                    awaiting.push(facts.damage.len());
+                }
+                facts.damage.push(DamageWindow {
+                    damage: d.clone(),
+                    max_step_before: max_seen,
+                    first_step_after: None,
+                });
+            }
             LogEvent::Metadata { name, entries } if name == METADATA_NAME => {
                 crate::record::check_log_schema(path, entries)?;
                 facts.metadata.extend(entries.iter().map(|(k, v)| (k.clone(), v.clone())));
@@ -1022,18 +1233,27 @@ fn read_batches(
                         detail: format!("message sequence {sequence} on {}: {e}", channel.topic),
                     })?;
                 let Some(step) = message.step() else { return Ok(()) };
+                max_seen = Some(max_seen.map_or(step, |m| m.max(step)));
+                if !awaiting.is_empty() {
+                    for i in awaiting.drain(..) {
+                        facts.damage[i].first_step_after = Some(step);
+                    }
+                    let until = step.saturating_add(1);
+                    damaged_until = Some(damaged_until.map_or(until, |u| u.max(until)));
+                }
                 // The messages of step n come interleaved with the end state of step n (the
                 // kinematics and occupancy carry step n+1), so a batch is complete once a
                 // message two steps later arrives.
                 if last_sent.is_some_and(|s| step <= s) {
                     facts.steps_out_of_order += 1;
-                    let b = StepBatch { step, messages: vec![message] };
+                    let b = StepBatch { step, messages: vec![message], damaged: false };
                     tx.send(b).map_err(|_| stopped())?;
                     return Ok(());
                 }
+                let damaged = damaged_until.is_some_and(|u| step <= u);
                 pending
                     .entry(step)
-                    .or_insert_with(|| StepBatch { step, messages: Vec::new() })
+                    .or_insert_with(|| StepBatch { step, messages: Vec::new(), damaged })
                     .messages
                     .push(message);
                 while let Some(entry) = pending.first_entry() {
@@ -1059,7 +1279,8 @@ fn read_batches(
 /// Checks that a path names a cosim log: opens as MCAP and has cosim channels (a log whose
 /// writer was killed before its first channel is accepted when its run metadata is there).
 fn check_cosim_log(path: &Path, facts: &LogFacts) -> Result<(), CouplerError> {
-    let truncated = facts.outcome.as_ref().is_some_and(|o| o.truncation.is_some());
+    let truncated =
+        facts.outcome.as_ref().is_some_and(|o| o.truncation.is_some() || o.data_damaged());
     if facts.cosim_topics.is_empty()
         && !(truncated && facts.metadata.contains_key("schema_version"))
     {
@@ -1091,6 +1312,9 @@ pub fn compare_logs(
 ) -> Result<CompareReport, CouplerError> {
     let mut cmp = Comparator::new(options)?;
     let (label_a, label_b) = (cmp.options.label_a.clone(), cmp.options.label_b.clone());
+    // Steps next to damage that lack messages on one side, per damaged log.
+    let mut partial_a: StepRanges = Vec::new();
+    let mut partial_b: StepRanges = Vec::new();
     let (facts_a, facts_b) =
         std::thread::scope(|scope| -> Result<(LogFacts, LogFacts), CouplerError> {
             let (tx_a, rx_a) = crossbeam_channel::bounded::<StepBatch>(4);
@@ -1102,7 +1326,19 @@ pub fn compare_logs(
                 match (xa.take(), xb.take()) {
                     (None, None) => break,
                     (Some(p), Some(q)) if p.step == q.step => {
-                        cmp.compare_step(p.step, &p.messages, &q.messages);
+                        // A step next to a damaged stretch is compared only if no message of
+                        // it is missing on either side.
+                        if (p.damaged || q.damaged) && !cmp.same_messages(&p.messages, &q.messages)
+                        {
+                            if p.damaged {
+                                push_range(&mut partial_a, p.step);
+                            }
+                            if q.damaged {
+                                push_range(&mut partial_b, q.step);
+                            }
+                        } else {
+                            cmp.compare_step(p.step, &p.messages, &q.messages);
+                        }
                         xa = rx_a.recv().ok();
                         xb = rx_b.recv().ok();
                     }
@@ -1138,8 +1374,49 @@ pub fn compare_logs(
         })?;
     check_cosim_log(a, &facts_a)?;
     check_cosim_log(b, &facts_b)?;
+    account_damage(&mut cmp, &label_a, &facts_a, &partial_a, false);
+    account_damage(&mut cmp, &label_b, &facts_b, &partial_b, true);
     note_facts(&mut cmp, &label_a, &label_b, &facts_a, &facts_b);
     Ok(cmp.finish())
+}
+
+/// Puts what damage cost a log (`is_b`: side B) on the report: the steps next to a damaged
+/// stretch that lack messages (`partial`), the steps it lost (found in the other log only),
+/// and, when the damage lost messages that no step accounts for, the log itself.
+fn account_damage(
+    cmp: &mut Comparator,
+    label: &str,
+    facts: &LogFacts,
+    partial: &[[u64; 2]],
+    is_b: bool,
+) {
+    let windows: Vec<&DamageWindow> =
+        facts.damage.iter().filter(|w| !w.damage.in_summary).collect();
+    if windows.is_empty() {
+        return;
+    }
+    let reason = windows.iter().map(|w| w.damage.describe()).collect::<Vec<_>>().join("; ");
+    let mut placed = false;
+    if !partial.is_empty() {
+        cmp.not_compared(label, partial, &reason);
+        placed = true;
+    }
+    for w in &windows {
+        let moved = cmp.lost_to_damage(is_b, w.max_step_before, w.first_step_after, label, &reason);
+        placed |= !moved.is_empty();
+        // The steps between the last one before the damage and the first one after it are
+        // lost, whether or not the other log has them.
+        let lo = w.max_step_before.map_or(Some(0), |s| s.checked_add(1));
+        if let (Some(lo), Some(hi)) = (lo, w.first_step_after.and_then(|s| s.checked_sub(1)))
+            && lo <= hi
+        {
+            cmp.not_compared(label, &[[lo, hi]], &reason);
+            placed = true;
+        }
+    }
+    if !placed && facts.outcome.as_ref().is_none_or(ReadOutcome::messages_lost) {
+        cmp.not_compared(label, &[], &reason);
+    }
 }
 
 fn note_facts(cmp: &mut Comparator, la: &str, lb: &str, fa: &LogFacts, fb: &LogFacts) {
@@ -1148,6 +1425,13 @@ fn note_facts(cmp: &mut Comparator, la: &str, lb: &str, fa: &LogFacts, fb: &LogF
             cmp.note(format!(
                 "log {label} is truncated (read up to byte {}: {}); its steps up to the cut are compared",
                 t.valid_bytes, t.detail
+            ));
+        }
+        for w in &f.damage {
+            cmp.note(format!(
+                "log {label} is damaged: {}{}",
+                w.damage.describe(),
+                if w.damage.in_summary { " (every message was read)" } else { "" }
             ));
         }
         if f.steps_out_of_order > 0 {

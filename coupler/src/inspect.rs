@@ -1,7 +1,10 @@
 //! Summary of a coupling log (`cosim inspect`): scene, steps, channels, diagnostics, first fault.
 //!
-//! Works on complete logs and on logs whose writer was killed (no summary section, cut inside a
-//! chunk): everything up to the last whole chunk is summarised and the cut is reported.
+//! Works on complete logs, on logs whose writer was killed (no summary section, cut inside a
+//! chunk: everything up to the last whole chunk is summarised and the cut is reported as
+//! TRUNCATED) and on damaged logs (a chunk in the middle fails its CRC or does not unpack: the
+//! log is reported as DAMAGED, naming the chunk, its byte offset and the steps lost, and the
+//! intact chunks after it are summarised too).
 
 use std::collections::BTreeMap;
 use std::fmt::{self, Write as _};
@@ -10,6 +13,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::CouplerError;
+use crate::record::reader::Damage;
 use crate::record::writer::{METADATA_NAME, SCENE_ATTACHMENT};
 use crate::record::{LogEvent, Truncation, read_log};
 use crate::schema::{Channel, DemDiagnostics, Fault, FluidDiagnostics, StepControl, decode};
@@ -105,6 +109,78 @@ pub struct ChannelSummary {
     pub last_time_s: Option<f64>,
 }
 
+/// Steps whose step control was in a damaged stretch: `first..=last` (`last` absent: up to the
+/// end of the log).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepsLost {
+    /// First step lost.
+    pub first: u64,
+    /// Last step lost (`None`: every step after `first`, the damage reaches the end).
+    pub last: Option<u64>,
+}
+
+/// A damaged stretch of the log and the coupling steps it cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DamageSummary {
+    /// Where, what failed, where reading resumed.
+    #[serde(flatten)]
+    pub damage: Damage,
+    /// The last step control read before the damage.
+    pub last_step_before: Option<u64>,
+    /// The first step control read after it.
+    pub first_step_after: Option<u64>,
+    /// The steps whose step control is lost (none when the damage lies between two steps).
+    pub steps_lost: Option<StepsLost>,
+}
+
+impl DamageSummary {
+    fn finish(&mut self) {
+        if self.damage.in_summary {
+            return;
+        }
+        let first = self.last_step_before.map_or(0, |s| s.saturating_add(1));
+        self.steps_lost = match self.first_step_after {
+            Some(a) if a > first => Some(StepsLost { first, last: Some(a - 1) }),
+            Some(_) => None,
+            None => Some(StepsLost { first, last: None }),
+        };
+    }
+
+    /// The lines of the text report.
+    fn text(&self) -> String {
+        let mut o = format!("DAMAGED    {}\n", self.damage.describe());
+        if self.damage.in_summary {
+            o.push_str("           no message lost: the damage is in the summary section\n");
+            return o;
+        }
+        let lost = match &self.steps_lost {
+            Some(StepsLost { first, last: Some(l) }) if first == l => {
+                format!("step {first} lost (its step control is in the damaged stretch)")
+            }
+            Some(StepsLost { first, last: Some(l) }) => {
+                format!("steps {first}..={l} lost (their step controls are in the damaged stretch)")
+            }
+            Some(StepsLost { first, last: None }) => {
+                format!("steps from {first} on lost (the damage reaches the end of the messages)")
+            }
+            None => "no step control lost".to_string(),
+        };
+        let edges: Vec<String> = [self.last_step_before, self.first_step_after]
+            .iter()
+            .flatten()
+            .map(u64::to_string)
+            .collect();
+        let edges = match edges.as_slice() {
+            [] => String::new(),
+            [one] => format!("; step {one} may lack messages"),
+            [a, b] if a == b => format!("; step {a} may lack messages"),
+            [a, b, ..] => format!("; steps {a} and {b} may lack messages"),
+        };
+        o.push_str(&format!("           {lost}{edges}\n"));
+        o
+    }
+}
+
 /// Everything `cosim inspect` says about a log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InspectReport {
@@ -118,6 +194,16 @@ pub struct InspectReport {
     pub has_summary: bool,
     /// Where the log stops early, if it does (a killed writer).
     pub truncation: Option<Truncation>,
+    /// Damaged stretches that were skipped (the intact chunks after them are summarised).
+    #[serde(default)]
+    pub damage: Vec<DamageSummary>,
+    /// Messages read.
+    #[serde(default)]
+    pub messages: u64,
+    /// Messages the summary's statistics count (when the log has them): more than `messages`
+    /// when damage lost some.
+    #[serde(default)]
+    pub indexed_messages: Option<u64>,
     /// The run metadata (versions, thread counts, mode, policy).
     pub metadata: BTreeMap<String, String>,
     /// The scene file attached to the log.
@@ -152,9 +238,21 @@ pub fn inspect(path: &Path) -> Result<InspectReport, CouplerError> {
     let mut fault_count = 0;
     let mut first_fault = None;
     let mut decode_errors = Vec::new();
+    let mut damage: Vec<DamageSummary> = Vec::new();
+    // Damaged stretches still waiting for the first step control after them.
+    let mut awaiting_step: Vec<usize> = Vec::new();
 
     let outcome = read_log(path, |event| {
         match event {
+            LogEvent::Damaged(d) => {
+                awaiting_step.push(damage.len());
+                damage.push(DamageSummary {
+                    damage: d.clone(),
+                    last_step_before: steps.last,
+                    first_step_after: None,
+                    steps_lost: None,
+                });
+            }
             LogEvent::Metadata { name, entries } if name == METADATA_NAME => {
                 metadata.extend(entries.iter().map(|(k, v)| (k.clone(), v.clone())));
             }
@@ -197,6 +295,9 @@ pub fn inspect(path: &Path) -> Result<InspectReport, CouplerError> {
                 match Channel::from_topic(&channel.topic) {
                     Some(c @ Channel::Step) => match decode::<StepControl>(c, data) {
                         Ok(s) => {
+                            for i in awaiting_step.drain(..) {
+                                damage[i].first_step_after = Some(s.step);
+                            }
                             steps.count += 1;
                             steps.first.get_or_insert(s.step);
                             steps.t_first_s.get_or_insert(s.t_s);
@@ -262,6 +363,9 @@ pub fn inspect(path: &Path) -> Result<InspectReport, CouplerError> {
         steps.dt_s = Some(dt);
         steps.n_sub = Some(n_sub);
     }
+    for d in &mut damage {
+        d.finish();
+    }
     let mut channels: Vec<ChannelSummary> = channels.into_values().collect();
     channels.sort_by(|a, b| a.topic.cmp(&b.topic));
     Ok(InspectReport {
@@ -270,6 +374,9 @@ pub fn inspect(path: &Path) -> Result<InspectReport, CouplerError> {
         complete: outcome.complete,
         has_summary: outcome.has_summary,
         truncation: outcome.truncation,
+        damage,
+        messages: outcome.messages,
+        indexed_messages: outcome.indexed_messages,
         metadata,
         scene,
         steps,
@@ -305,8 +412,20 @@ impl InspectReport {
         let mut o = String::new();
         let _ = writeln!(o, "log        {} ({} bytes)", self.path, self.file_bytes);
         match &self.truncation {
-            None => {
+            None if self.damage.is_empty() => {
                 let _ = writeln!(o, "status     complete (summary: {})", yes_no(self.has_summary));
+            }
+            None => {
+                let stretches = self.damage.len();
+                let _ = writeln!(
+                    o,
+                    "status     DAMAGED: the writer finished (summary: {}), but {stretches} damaged \
+                     stretch{} could not be read and {} skipped; {}",
+                    yes_no(self.has_summary),
+                    if stretches == 1 { "" } else { "es" },
+                    if stretches == 1 { "was" } else { "were" },
+                    self.messages_line()
+                );
             }
             Some(t) => {
                 let _ = writeln!(
@@ -315,6 +434,9 @@ impl InspectReport {
                     t.valid_bytes, self.file_bytes, t.detail
                 );
             }
+        }
+        for d in &self.damage {
+            o.push_str(&d.text());
         }
         if !self.metadata.is_empty() {
             let kv: Vec<String> = self.metadata.iter().map(|(k, v)| format!("{k}={v}")).collect();
@@ -400,6 +522,27 @@ impl InspectReport {
             let _ = writeln!(o, "decode error: {e}");
         }
         o
+    }
+}
+
+impl InspectReport {
+    /// Whether damage before the summary section lost messages or steps.
+    pub fn data_damaged(&self) -> bool {
+        self.damage.iter().any(|d| !d.damage.in_summary)
+    }
+
+    fn messages_line(&self) -> String {
+        match self.indexed_messages {
+            Some(n) if n > self.messages => format!(
+                "{} of the {n} messages the summary counts were read ({} lost)",
+                self.messages,
+                n - self.messages
+            ),
+            Some(n) => {
+                format!("{} of the {n} messages the summary counts were read", self.messages)
+            }
+            None => format!("{} messages were read", self.messages),
+        }
     }
 }
 

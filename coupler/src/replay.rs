@@ -20,6 +20,20 @@
 //! Steps are numbered as in the messages and in `cosim diff`: the kinematics and occupancy of
 //! step n are the state at t^n (the initial state is step 0). The log is streamed: a step's
 //! messages are held until the next step control arrives, then replayed and dropped.
+//!
+//! The log is input, and checked as such before a backend sees it (exit status 2, naming the
+//! log, the channel, the step and the field): every step number follows the step sequence
+//! (the kinematics and occupancy after step control n carry n + 1); every particle array has
+//! one entry (three, four) per particle of the log's `particles.json`; every occupancy entry
+//! names a particle of the run, a cell of its location's grid and a fraction in (0, 1]; a step
+//! control has 0 < Δt ≤ 1.01 × `coupling.dt_max_s` (the longest last step the driver takes)
+//! and 1 ≤ n_sub ≤ what the log's own scene could ask for at that Δt: ceil(Δt / Δt_dem) with
+//! Δt_dem = t_c / [`MAX_SUBSTEP_SAFETY_FACTOR`], the stiffest contact of its particles at the
+//! largest safety factor a scene may set (or `coupling.substep_count` when that is larger).
+//!
+//! A damaged log (a chunk that fails its CRC, see [`crate::record::reader::Damage`]) is
+//! replayed up to the damage; the steps from there on cannot be, so the report is incomplete
+//! ([`ReplayReport::identical`] is false, exit status 1) and says which steps were left out.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,14 +44,17 @@ use crate::CouplerError;
 use crate::backend::{DemBackend, FluidBackend, GridDescription, ParticleProperties, build};
 use crate::compare::{Comparator, CompareOptions, CompareReport, Tolerance};
 use crate::exchange::Handover;
+use crate::occupancy::{GridSpec, LOCATIONS, Location};
+use crate::record::reader::Damage;
 use crate::record::writer::{METADATA_NAME, PARTICLES_ATTACHMENT, SCENE_ATTACHMENT};
-use crate::record::{LogEvent, RecordPolicy, read_log};
+use crate::record::{LogEvent, ReadOutcome, RecordPolicy, read_log};
 use crate::scene::types::ParticleSpec;
 use crate::scene::{LoadedScene, SceneOrigin};
 use crate::schema::{
     Channel, DemDiagnostics, Fault, FluidDiagnostics, HydroLoads, Message, Occupancy,
-    ParticleKinematics, Side, StepControl,
+    ParticleKinematics, Side, SparseFractions, StepControl,
 };
+use crate::substep::SubstepRequest;
 use crate::transport::process::{DemProcess, FluidProcess, ProcessSpec, RunContext};
 
 /// Which side of the log is replayed.
@@ -150,14 +167,23 @@ pub struct ReplayReport {
     pub messages: u64,
     /// The log was cut off (a killed writer); the complete steps before the cut were replayed.
     pub truncated: bool,
+    /// The log is damaged: it was replayed up to the damage, and the steps after it are listed
+    /// in the comparison's `not_compared` (the replay is then not identical).
+    #[serde(default)]
+    pub damaged: bool,
     /// The comparison (labels `log` and `replay`), notes included.
     pub compare: CompareReport,
 }
 
 impl ReplayReport {
-    /// Whether the replay reproduced the log (within the tolerance).
+    /// Whether the replay reproduced the log (within the tolerance), every step of it.
     pub fn identical(&self) -> bool {
         self.compare.equal
+    }
+
+    /// Whether nothing differs but steps could not be replayed (a damaged log).
+    pub fn incomplete(&self) -> bool {
+        self.compare.verdict == crate::compare::Verdict::Incomplete
     }
 
     /// The human-readable report: one line when identical (plus notes), else the comparison.
@@ -183,6 +209,14 @@ impl ReplayReport {
             for n in &self.compare.notes {
                 o.push_str(&format!("note: {n}\n"));
             }
+            o
+        } else if self.incomplete() {
+            let mut o = format!(
+                "incomplete: {} steps, {} messages replayed identical ({tol}; {what}), but the \
+                 log is damaged and the steps below could not be replayed (exit status 1)\n",
+                self.steps, self.messages
+            );
+            o.push_str(&self.compare.to_text());
             o
         } else {
             format!(
@@ -302,9 +336,13 @@ pub fn replay(log: &Path, opts: &ReplayOptions) -> Result<ReplayReport, CouplerE
         current: Bundle::default(),
         in_initial: true,
         faults: Vec::new(),
+        pending_damage: None,
+        damage: None,
+        steps_after_damage: None,
+        messages_after_damage: 0,
     };
     let outcome = read_log(log, |event| r.event(event))?;
-    r.finish(outcome.truncation.map(|t| t.detail))
+    r.finish(&outcome)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -387,6 +425,250 @@ struct Machine {
     steps: u64,
     /// Messages of the log compared.
     messages: u64,
+    /// Particles of the run (from the log's particles attachment).
+    particles: usize,
+    /// The fluid grid (the occupancy's cells).
+    grid: GridSpec,
+    /// Bounds of the step controls.
+    limits: StepLimits,
+}
+
+/// The largest `coupling.substep_safety_factor` a scene may set (scene validation refuses a
+/// larger one): a DEM sub-step is never shorter than t_c / this, so no step of a log needs
+/// more than ceil(Δt · this / t_c) sub-steps.
+pub const MAX_SUBSTEP_SAFETY_FACTOR: f64 = 1000.0;
+
+/// What the scene a log was recorded with allows a step control to say.
+struct StepLimits {
+    /// `coupling.dt_max_s`.
+    dt_max_s: f64,
+    /// `coupling.substep_count` of a fixed sub-step policy.
+    fixed: Option<u32>,
+    /// The shortest DEM sub-step the scene can ask for: t_c / [`MAX_SUBSTEP_SAFETY_FACTOR`].
+    dt_sub_min_s: f64,
+}
+
+impl StepLimits {
+    fn of(scene: &LoadedScene, inputs: &ReplayInputs) -> Result<StepLimits, CouplerError> {
+        let (mut setup, opts) = build::setup_from_scene(scene, &inputs.particles, inputs.handover)?;
+        setup.dem.courant = MAX_SUBSTEP_SAFETY_FACTOR;
+        let dt_sub_min_s = build::build_dem(&setup)?.properties().stable_dt_sub_s;
+        let fixed = match opts.substeps {
+            SubstepRequest::Fixed(n) => Some(n),
+            SubstepRequest::Auto => None,
+        };
+        Ok(StepLimits { dt_max_s: opts.dt_max_s, fixed, dt_sub_min_s })
+    }
+
+    /// The problem with a step control, if any: (field, what is wrong).
+    fn problem(&self, c: &StepControl) -> Option<(&'static str, String)> {
+        if !(c.dt_s.is_finite() && c.dt_s > 0.0) {
+            return Some(("dt_s", format!("{} is not a positive finite time step", c.dt_s)));
+        }
+        // The driver stretches the last step to at most 1.01 Δt_max.
+        let dt_cap = self.dt_max_s * 1.01 * (1.0 + 1e-9);
+        if c.dt_s > dt_cap {
+            return Some((
+                "dt_s",
+                format!(
+                    "{} s is longer than any step of the log's scene (at most 1.01 × \
+                     coupling.dt_max_s = {} s)",
+                    c.dt_s,
+                    self.dt_max_s * 1.01
+                ),
+            ));
+        }
+        let most = crate::substep::stable_count(c.dt_s, self.dt_sub_min_s)
+            .unwrap_or(u32::MAX)
+            .max(self.fixed.unwrap_or(0));
+        if c.n_sub == 0 || c.n_sub > most {
+            return Some((
+                "n_sub",
+                format!(
+                    "{} DEM sub-steps is not what the log's scene can ask for at Δt = {} s: \
+                     between 1 and {most} (the stiffest contact of its particles at the largest \
+                     substep_safety_factor, {MAX_SUBSTEP_SAFETY_FACTOR}{})",
+                    c.n_sub,
+                    c.dt_s,
+                    match self.fixed {
+                        Some(n) => format!(", or its substep_count {n}"),
+                        None => String::new(),
+                    }
+                ),
+            ));
+        }
+        None
+    }
+}
+
+const CORRUPT: &str = "the log is corrupt (damaged or edited after `cosim run` wrote it); \
+                       record the run again";
+
+/// The first non-finite value of a per-particle array: (particle id or index, value).
+fn non_finite(ids: &[u32], values: &[f64], width: usize) -> Option<(String, f64)> {
+    let i = values.iter().position(|v| !v.is_finite())?;
+    let p = i / width.max(1);
+    let who = ids.get(p).map_or_else(|| format!("index {p}"), |id| format!("id {id}"));
+    Some((who, values[i]))
+}
+
+/// Checks one per-particle message: one entry of `width` values per particle, all finite.
+fn particle_arrays(
+    n: usize,
+    ids: &[u32],
+    arrays: &[(&'static str, usize, &[f64])],
+) -> Option<(&'static str, String)> {
+    if ids.len() != n {
+        return Some(("ids", format!("{} ids for the {n} particles of the run", ids.len())));
+    }
+    for &(field, width, values) in arrays {
+        if values.len() != width * n {
+            return Some((
+                field,
+                format!(
+                    "{} values for {n} particles (expected {}: {width} per particle)",
+                    values.len(),
+                    width * n
+                ),
+            ));
+        }
+        if let Some((who, v)) = non_finite(ids, values, width) {
+            return Some((field, format!("{v} for particle {who} is not finite")));
+        }
+    }
+    None
+}
+
+/// Checks one location of an occupancy message against the run's grid and particles.
+fn sparse_problem(
+    grid: &GridSpec,
+    loc: Location,
+    name: &'static str,
+    s: &SparseFractions,
+    n: usize,
+) -> Option<(String, String)> {
+    let dims = grid.dims(loc).map(|d| d as u32);
+    if s.dims != dims {
+        return Some((
+            format!("{name}.dims"),
+            format!("{:?}, the run's grid has {dims:?}", s.dims),
+        ));
+    }
+    let len = s.fraction.len();
+    if s.particle.len() != len || s.cell.len() != len {
+        return Some((
+            name.to_string(),
+            format!(
+                "{} particles, {} cells and {len} fractions (one of each per entry)",
+                s.particle.len(),
+                s.cell.len()
+            ),
+        ));
+    }
+    let cells = grid.len(loc);
+    let (p, c, f) = (s.particle.as_slice(), s.cell.as_slice(), s.fraction.as_slice());
+    for e in 0..len {
+        if p[e] as usize >= n {
+            return Some((
+                format!("{name}.particle"),
+                format!("entry {e} names particle index {}; the run has {n} particles", p[e]),
+            ));
+        }
+        if c[e] as usize >= cells {
+            return Some((
+                format!("{name}.cell"),
+                format!("entry {e} names cell {}; the {name} grid has {cells} cells", c[e]),
+            ));
+        }
+        if !(f[e] > 0.0 && f[e] <= 1.0) {
+            return Some((
+                format!("{name}.fraction"),
+                format!("entry {e} is {}, not in (0, 1]", f[e]),
+            ));
+        }
+    }
+    None
+}
+
+impl Machine {
+    /// Checks a message of the log before a backend is given it or it is compared: the
+    /// lengths, indices and values a `cosim run` log always has (see the module docs).
+    fn check(&self, log: &Path, message: &Message, now: Option<u64>) -> Result<(), CouplerError> {
+        let n = self.particles;
+        let problem: Option<(String, String)> = match message {
+            Message::Step(c) => self.limits.problem(c).map(|(f, d)| (f.to_string(), d)),
+            Message::Kinematics(k) => particle_arrays(
+                n,
+                k.ids.as_slice(),
+                &[
+                    ("positions_m", 3, k.positions_m.as_slice()),
+                    ("velocities_m_s", 3, k.velocities_m_s.as_slice()),
+                    ("angular_velocities_rad_s", 3, k.angular_velocities_rad_s.as_slice()),
+                    ("orientations", 4, k.orientations.as_slice()),
+                ],
+            )
+            .map(|(f, d)| (f.to_string(), d)),
+            Message::Loads(l) => particle_arrays(
+                n,
+                l.ids.as_slice(),
+                &[("force_n", 3, l.force_n.as_slice()), ("torque_n_m", 3, l.torque_n_m.as_slice())],
+            )
+            .map(|(f, d)| (f.to_string(), d)),
+            Message::Occupancy(o) => {
+                let parts = [&o.centre, &o.face_x, &o.face_y, &o.face_z];
+                let names = ["centre", "face_x", "face_y", "face_z"];
+                LOCATIONS
+                    .into_iter()
+                    .zip(names)
+                    .zip(parts)
+                    .find_map(|((loc, name), s)| sparse_problem(&self.grid, loc, name, s, n))
+            }
+            _ => None,
+        };
+        let Some((field, detail)) = problem else { return Ok(()) };
+        let step = message.step().map_or_else(String::new, |s| format!(" of step {s}"));
+        let within = match (message, now) {
+            (Message::Step(_), _) | (_, None) => String::new(),
+            (_, Some(s)) => format!(" (after the step control of step {s})"),
+        };
+        Err(bad_log(
+            log,
+            format!(
+                "the {} message{step}{within}, field {field}: {detail}; {CORRUPT}",
+                message.channel().topic()
+            ),
+        ))
+    }
+}
+
+/// Checks the step of a kinematics or occupancy message: the state after step control n is
+/// that of step n + 1 (the initial state, before any step control, is step 0).
+fn check_state_step(
+    log: &Path,
+    channel: Channel,
+    got: u64,
+    now: Option<u64>,
+) -> Result<(), CouplerError> {
+    let expected = now.map_or(Some(0), |s| s.checked_add(1));
+    if Some(got) == expected {
+        return Ok(());
+    }
+    let place = match now {
+        Some(s) => format!(
+            "after the step control of step {s}, where the state of step {} belongs",
+            s.saturating_add(1)
+        ),
+        None => {
+            "before the first step control, where the initial state (step 0) belongs".to_string()
+        }
+    };
+    Err(bad_log(
+        log,
+        format!(
+            "a {} message of step {got} {place}: the step sequence is broken; {CORRUPT}",
+            channel.topic()
+        ),
+    ))
 }
 
 struct Replayer<'a> {
@@ -399,6 +681,30 @@ struct Replayer<'a> {
     /// No step control seen yet: messages belong to the initial state.
     in_initial: bool,
     faults: Vec<Fault>,
+    /// A damaged stretch before the summary, read past: the first break of the step
+    /// sequence after it is what it lost, and the replay stops there.
+    pending_damage: Option<Damage>,
+    /// The damage at which the replay stopped.
+    damage: Option<Damage>,
+    /// The first and last step control read after the replay stopped (not replayed).
+    steps_after_damage: Option<[u64; 2]>,
+    /// Messages read after the pending damage.
+    messages_after_damage: u64,
+}
+
+/// Why a message was not taken.
+enum Refusal {
+    /// The log is invalid, or the backend failed: the replay stops with this error.
+    Error(CouplerError),
+    /// The step sequence is broken (a step, or a message of a step, is missing or out of
+    /// place): after damage, that is what the damage lost; otherwise the log is invalid.
+    Gap(CouplerError),
+}
+
+impl From<CouplerError> for Refusal {
+    fn from(e: CouplerError) -> Self {
+        Refusal::Error(e)
+    }
 }
 
 fn bad_log(log: &Path, detail: impl Into<String>) -> CouplerError {
@@ -422,7 +728,24 @@ fn missing_hint(policy: Option<RecordPolicy>) -> String {
 
 impl Replayer<'_> {
     fn event(&mut self, event: LogEvent<'_>) -> Result<(), CouplerError> {
+        if self.damage.is_some() {
+            // Past the damage nothing is replayed: only the step numbers are noted, to say which
+            // steps were left out.
+            if let LogEvent::Message { channel, data, .. } = event
+                && Channel::from_topic(&channel.topic) == Some(Channel::Step)
+                && let Ok(Message::Step(c)) = Message::decode_json(Channel::Step, data)
+            {
+                let [first, last] = self.steps_after_damage.get_or_insert([c.step, c.step]);
+                *first = (*first).min(c.step);
+                *last = (*last).max(c.step);
+            }
+            return Ok(());
+        }
         match event {
+            LogEvent::Damaged(d) if !d.in_summary && self.pending_damage.is_none() => {
+                self.pending_damage = Some(d.clone());
+            }
+            LogEvent::Damaged(_) => {}
             LogEvent::Metadata { name, entries } if name == METADATA_NAME => {
                 crate::record::check_log_schema(self.log, entries)?;
                 let m = self.header.metadata.get_or_insert_with(BTreeMap::new);
@@ -453,7 +776,20 @@ impl Replayer<'_> {
                             format!("message sequence {sequence} on {}: {e}", channel.topic),
                         )
                     })?;
-                    self.message(message)?;
+                    let control = if let Message::Step(c) = &message { Some(c.step) } else { None };
+                    if self.pending_damage.is_some() {
+                        self.messages_after_damage += 1;
+                    }
+                    match self.message(message) {
+                        Ok(()) => {}
+                        Err(Refusal::Error(e)) => return Err(e),
+                        Err(Refusal::Gap(e)) => {
+                            let Some(d) = self.pending_damage.take() else { return Err(e) };
+                            // The damage cost this: replay stops here.
+                            self.damage = Some(d);
+                            self.steps_after_damage = control.map(|s| [s, s]);
+                        }
+                    }
                 }
             }
             _ => {}
@@ -462,7 +798,7 @@ impl Replayer<'_> {
     }
 
     /// Files one message into the current bundle; a step control closes the previous one.
-    fn message(&mut self, message: Message) -> Result<(), CouplerError> {
+    fn message(&mut self, message: Message) -> Result<(), Refusal> {
         if self.machine.is_none() {
             self.machine = Some(self.start_machine()?);
         }
@@ -476,6 +812,9 @@ impl Replayer<'_> {
             )
         };
         let policy = self.machine.as_ref().map(|m| m.policy);
+        if let Some(m) = &self.machine {
+            m.check(log, &message, now)?;
+        }
         if let Message::Step(ctl) = message {
             let expected = now.map_or(0, |s| s + 1);
             if ctl.step != expected {
@@ -493,37 +832,48 @@ impl Replayer<'_> {
                 } else {
                     format!("step {} follows step {}: steps are missing", ctl.step, expected - 1)
                 };
-                return Err(bad_log(log, format!("{detail}; {}", missing_hint(policy))));
+                return Err(Refusal::Gap(bad_log(
+                    log,
+                    format!("{detail}; {}", missing_hint(policy)),
+                )));
             }
             self.close_bundle()?;
             self.current = Bundle { control: Some(ctl), ..Bundle::default() };
             return Ok(());
         }
         let b = &mut self.current;
-        let first = |slot_taken: bool, what: &str| if slot_taken { Err(dup(what)) } else { Ok(()) };
+        let first = |slot_taken: bool, what: &str| {
+            if slot_taken { Err(Refusal::Gap(dup(what))) } else { Ok(()) }
+        };
         match message {
             Message::Fault(f) => self.faults.push(f),
             Message::Loads(m) => {
-                check_step(log, "loads", m.step, now, policy)?;
+                check_step(log, "loads", m.step, now, policy).map_err(Refusal::Gap)?;
                 first(b.loads.replace(m).is_some(), "loads")?;
             }
             Message::FluidDiagnostics(m) => {
-                check_step(log, "fluid diagnostics", m.step, now, policy)?;
+                check_step(log, "fluid diagnostics", m.step, now, policy).map_err(Refusal::Gap)?;
                 first(b.fluid.replace(m).is_some(), "fluid diagnostics")?;
             }
             Message::DemDiagnostics(m) => {
-                check_step(log, "DEM diagnostics", m.step, now, policy)?;
+                check_step(log, "DEM diagnostics", m.step, now, policy).map_err(Refusal::Gap)?;
                 first(b.dem.replace(m).is_some(), "DEM diagnostics")?;
             }
-            Message::Kinematics(m) => first(b.kinematics.replace(m).is_some(), "kinematics")?,
-            Message::Occupancy(m) => first(b.occupancy.replace(m).is_some(), "occupancy")?,
+            Message::Kinematics(m) => {
+                check_state_step(log, Channel::Kinematics, m.step, now).map_err(Refusal::Gap)?;
+                first(b.kinematics.replace(m).is_some(), "kinematics")?;
+            }
+            Message::Occupancy(m) => {
+                check_state_step(log, Channel::Occupancy, m.step, now).map_err(Refusal::Gap)?;
+                first(b.occupancy.replace(m).is_some(), "occupancy")?;
+            }
             _ => {}
         }
         Ok(())
     }
 
     /// Replays the current bundle (the initial state or one step), which must be complete.
-    fn close_bundle(&mut self) -> Result<(), CouplerError> {
+    fn close_bundle(&mut self) -> Result<(), Refusal> {
         let initial = self.in_initial;
         let b = std::mem::take(&mut self.current);
         let Some(m) = self.machine.as_mut() else { return Ok(()) };
@@ -533,13 +883,18 @@ impl Replayer<'_> {
                 || "the initial state (before the first step control)".to_string(),
                 |c| format!("step {}", c.step),
             );
-            return Err(bad_log(
+            return Err(Refusal::Gap(bad_log(
                 self.log,
                 format!("{at} lacks {}; {}", missing.join(", "), missing_hint(Some(m.policy))),
-            ));
+            )));
         }
         self.in_initial = false;
-        if initial { m.initial(b) } else { m.step(b) }
+        if initial {
+            m.initial(b)?
+        } else {
+            m.step(b)?
+        }
+        Ok(())
     }
 
     /// Checks the header and builds the backend under replay.
@@ -577,16 +932,28 @@ impl Replayer<'_> {
         if let Some(s) = &self.opts.scene {
             cmp.note(format!("scene replaced by {} (particles from the log)", s.display()));
         }
-        let side = match self.opts.drive {
-            Drive::Dem => Replayed::Dem {
-                backend: build_dem_backend(&self.opts.backend, &inputs)?,
-                grid: inputs.fluid_grid()?,
-                state: Box::new(None),
-            },
-            Drive::Fluid => Replayed::Fluid {
-                backend: build_fluid_backend(&self.opts.backend, &inputs)?,
-                props: inputs.dem_properties()?,
-            },
+        // The bounds of a step control come from the scene the log was recorded with, also
+        // when a replacement scene is replayed.
+        let own = match (&self.opts.scene, &self.header.scene) {
+            (Some(_), Some(text)) => self.attached_scene(text).ok(),
+            _ => None,
+        };
+        let limits = StepLimits::of(own.as_ref().unwrap_or(&inputs.scene), &inputs)?;
+        let (side, grid) = match self.opts.drive {
+            Drive::Dem => {
+                let grid = inputs.fluid_grid()?;
+                let side = Replayed::Dem {
+                    backend: build_dem_backend(&self.opts.backend, &inputs)?,
+                    grid: grid.clone(),
+                    state: Box::new(None),
+                };
+                (side, grid)
+            }
+            Drive::Fluid => {
+                let backend = build_fluid_backend(&self.opts.backend, &inputs)?;
+                let grid = backend.grid();
+                (Replayed::Fluid { backend, props: inputs.dem_properties()? }, grid)
+            }
         };
         Ok(Machine {
             side,
@@ -596,7 +963,17 @@ impl Replayer<'_> {
             next_step: 0,
             steps: 0,
             messages: 0,
+            particles: inputs.particles.len(),
+            grid: grid.spec(),
+            limits,
         })
+    }
+
+    /// The scene attached to the log.
+    fn attached_scene(&self, text: &str) -> Result<LoadedScene, CouplerError> {
+        let base = self.log.parent().map(Path::to_path_buf).unwrap_or_default();
+        let origin = SceneOrigin::File(self.log.join(SCENE_ATTACHMENT));
+        crate::scene::from_text(text, origin, &base)
     }
 
     /// The scene, particles, handover and policy of the log (the scene possibly replaced).
@@ -650,9 +1027,7 @@ impl Replayer<'_> {
             None => {
                 let text =
                     self.header.scene.as_deref().ok_or_else(|| attachment(SCENE_ATTACHMENT))?;
-                let base = log.parent().map(Path::to_path_buf).unwrap_or_default();
-                let origin = SceneOrigin::File(log.join(SCENE_ATTACHMENT));
-                crate::scene::from_text(text, origin, &base)?
+                self.attached_scene(text)?
             }
         };
         if !scene.scene.physics.fluid {
@@ -665,28 +1040,48 @@ impl Replayer<'_> {
     }
 
     /// Replays the last step (if complete), compares the final state and builds the report.
-    fn finish(mut self, truncation: Option<String>) -> Result<ReplayReport, CouplerError> {
+    fn finish(mut self, outcome: &ReadOutcome) -> Result<ReplayReport, CouplerError> {
+        let truncation = outcome.truncation.as_ref().map(|t| t.detail.clone());
         let truncated = truncation.is_some();
+        // Damage that broke no step sequence but lost messages: they were at the end (after
+        // the last one read), or not replayed ones; either way the replay is incomplete.
+        let mut lost_silently = None;
+        if self.damage.is_none()
+            && outcome.messages_lost()
+            && let Some(d) = self.pending_damage.take()
+        {
+            if self.messages_after_damage == 0 {
+                self.damage = Some(d);
+            } else {
+                lost_silently = Some(d);
+            }
+        }
         let mut dropped = None;
         if self.machine.is_some() {
             let missing = {
                 let m = self.machine.as_ref().is_some_and(|m| m.diagnostics);
                 self.current.missing(self.in_initial, m)
             };
-            if missing.is_empty() {
-                self.close_bundle()?;
-            } else if truncated {
-                dropped = Some((self.current.control.as_ref().map(|c| c.step), missing));
+            if !missing.is_empty() && self.damage.is_none() && !truncated {
+                // The last step lacks messages: lost to damage, if there was some.
+                self.damage = self.pending_damage.take();
+            }
+            if missing.is_empty() || !(truncated || self.damage.is_some()) {
+                // Complete; or a complete file whose last step lacks messages (refused).
+                self.close_bundle().map_err(|r| match r {
+                    Refusal::Error(e) | Refusal::Gap(e) => e,
+                })?;
             } else {
-                // A complete file whose last step lacks messages.
-                self.close_bundle()?;
+                dropped = Some((self.current.control.as_ref().map(|c| c.step), missing));
             }
         }
         let log = self.log;
+        let damaged = self.damage.as_ref().map(Damage::describe);
         let Some(mut m) = self.machine.take() else {
-            let why = match &truncation {
-                Some(t) => format!("it is truncated before its first message ({t})"),
-                None => {
+            let why = match (&damaged, &truncation) {
+                (Some(d), _) => format!("the log is damaged before its first message ({d})"),
+                (None, Some(t)) => format!("it is truncated before its first message ({t})"),
+                (None, None) => {
                     // A log without messages still has to be one `cosim run` wrote.
                     self.inputs()?;
                     "it has no coupling messages".to_string()
@@ -695,26 +1090,77 @@ impl Replayer<'_> {
             return Err(bad_log(log, format!("nothing to replay: {why}")));
         };
         if self.in_initial {
-            let why = truncation.as_deref().unwrap_or("the run took no step");
+            let why = match (&damaged, &truncation) {
+                (Some(d), _) => format!("the log is damaged: {d}"),
+                (None, Some(t)) => t.clone(),
+                (None, None) => "the run took no step".to_string(),
+            };
             return Err(bad_log(
                 log,
                 format!("nothing to replay: no complete coupling step ({why})"),
             ));
         }
         m.final_state();
+        let incomplete_step = match &dropped {
+            Some((Some(s), missing)) => {
+                format!(
+                    "; step {s} is incomplete (it lacks {}) and was not replayed",
+                    missing.join(", ")
+                )
+            }
+            _ => String::new(),
+        };
         if let Some(t) = &truncation {
-            let cut = match &dropped {
-                Some((Some(s), missing)) => {
-                    format!(
-                        "; step {s} is incomplete (it lacks {}) and was not replayed",
-                        missing.join(", ")
-                    )
-                }
-                _ => String::new(),
-            };
             m.cmp.note(format!(
-                "the log is truncated ({t}): the {} complete steps before the cut were replayed{cut}",
-                m.steps
+                "the log is truncated ({t}): the {} complete steps before the cut were replayed{}",
+                m.steps,
+                if damaged.is_none() { incomplete_step.as_str() } else { "" }
+            ));
+        }
+        if let Some(d) = &damaged {
+            // The steps from the first one not replayed to the last step control read after
+            // the damage could not be replayed.
+            let from = m.next_step;
+            let last = self.steps_after_damage.map(|[_, l]| l).filter(|&l| l >= from);
+            let (steps, which) = match (last, &dropped) {
+                (Some(l), _) if l > from => (vec![[from, l]], format!("steps {from}..={l}")),
+                (Some(_), _) | (None, Some((Some(_), _))) => {
+                    (vec![[from, from]], format!("step {from}"))
+                }
+                (None, _) => (
+                    Vec::new(),
+                    format!(
+                        "the steps after step {}, if the run took any,",
+                        from.saturating_sub(1)
+                    ),
+                ),
+            };
+            m.cmp.not_compared("log", &steps, d);
+            m.cmp.note(format!(
+                "the log is damaged ({d}): the {} complete steps before the damage were replayed; \
+                 {which} could not be replayed{}, so the replay is incomplete (exit status 1)",
+                m.steps,
+                if last.is_some() {
+                    " (the log has them after the damage, but a replay cannot skip steps)"
+                } else {
+                    ""
+                }
+            ));
+        }
+        if let Some(d) = &lost_silently {
+            let lost = outcome.indexed_messages.unwrap_or(0).saturating_sub(outcome.messages);
+            let d = d.describe();
+            m.cmp.not_compared("log", &[], &d);
+            m.cmp.note(format!(
+                "the log is damaged ({d}): {lost} messages are lost; no replayed step lacks one, \
+                 so they are messages replay does not compare, but the replay cannot show it \
+                 (exit status 1)"
+            ));
+        }
+        for d in outcome.damage.iter().filter(|d| d.in_summary) {
+            m.cmp.note(format!(
+                "the log's summary section is damaged ({}); every message was read",
+                d.describe()
             ));
         }
         for f in &self.faults {
@@ -731,6 +1177,7 @@ impl Replayer<'_> {
             steps: m.steps,
             messages: m.messages,
             truncated,
+            damaged: damaged.is_some() || lost_silently.is_some(),
             compare: m.cmp.finish(),
         })
     }

@@ -11,7 +11,10 @@
 //! truncated log replays its complete steps (exit 0, said); a copy of the log with one message
 //! or one whole step left out is refused, naming the step and what is missing (exit 2); the
 //! same run written with `recording.direct_io = false` (through the page cache) compares equal
-//! to the default log (`cosim diff` exit 0).
+//! to the default log (`cosim diff` exit 0); a copy with a NaN Δt, 2^32−1 sub-steps or an
+//! infinite position is refused, naming the step and the field (exit 2); with its last chunk
+//! damaged, the log replays and diffs as incomplete (exit 1, what was compared identical), and a
+//! log with no step diffs as "nothing compared" (exit 1).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -370,6 +373,12 @@ fn old_schema_log() -> PathBuf {
 /// Copies the base log (header, attachments, messages) to `name.mcap`, leaving out the messages
 /// `drop` selects (by the recorder's step and the message).
 fn copy_without(name: &str, drop: impl Fn(u64, &Message) -> bool) -> PathBuf {
+    copy_edited(name, |step, m| !drop(step, m))
+}
+
+/// Copies the base log to `name.mcap` through `keep`, which may change a message (given the
+/// recorder's step) and returns whether to keep it.
+fn copy_edited(name: &str, mut keep: impl FnMut(u64, &mut Message) -> bool) -> PathBuf {
     let mut header = LogHeader::default();
     read_log(log(), |e| {
         match e {
@@ -393,11 +402,11 @@ fn copy_without(name: &str, drop: impl Fn(u64, &Message) -> bool) -> PathBuf {
     let mut w = LogWriter::create(&path, LogOptions::default(), &header).expect("writer");
     // The recorder's step of a message: the step control's, for everything up to the next one.
     let mut step = 0;
-    for m in &messages {
+    for mut m in messages {
         if let Message::Step(c) = &m.message {
             step = c.step;
         }
-        if !drop(step, &m.message) {
+        if keep(step, &mut m.message) {
             w.write(step, m.log_time_ns as f64 * 1e-9, &m.message).expect("write");
         }
     }
@@ -438,4 +447,86 @@ fn a_log_with_a_step_or_message_left_out_is_refused() {
         copy_without("no-start", |step, m| step == 0 && matches!(m, Message::Kinematics(_)));
     let (code, out, err) = cosim(&["replay", s(&no_start), "--drive", "dem"]);
     assert_eq!(code, Some(2), "{out}{err}");
+}
+
+#[test]
+fn a_log_with_impossible_recorded_values_is_refused() {
+    // A step control whose Δt is NaN, one with 4 billion sub-steps, a particle position that
+    // is not finite: each refused before a backend is fed it, naming the step and the field.
+    let nan_dt = copy_edited("nan-dt", |step, m| {
+        if let (4, Message::Step(c)) = (step, &mut *m) {
+            c.dt_s = f64::NAN;
+        }
+        true
+    });
+    for drive in ["dem", "fluid"] {
+        let (code, out, err) = cosim(&["replay", s(&nan_dt), "--drive", drive]);
+        assert_eq!(code, Some(2), "{out}{err}");
+        assert!(err.contains("nan-dt.mcap") && err.contains("step 4"), "{err}");
+        assert!(err.contains("dt_s"), "{err}");
+    }
+    let many_sub = copy_edited("many-sub", |step, m| {
+        if let (3, Message::Step(c)) = (step, &mut *m) {
+            c.n_sub = u32::MAX;
+        }
+        true
+    });
+    let (code, out, err) = cosim(&["replay", s(&many_sub), "--drive", "dem"]);
+    assert_eq!(code, Some(2), "{out}{err}");
+    assert!(err.contains("step 3") && err.contains("n_sub"), "{err}");
+    let far = copy_edited("nan-position", |step, m| {
+        if let (6, Message::Kinematics(k)) = (step, &mut *m) {
+            let mut p = k.positions_m.to_vec();
+            p[4] = f64::INFINITY;
+            k.positions_m = p.into();
+        }
+        true
+    });
+    let (code, out, err) = cosim(&["replay", s(&far), "--drive", "fluid"]);
+    assert_eq!(code, Some(2), "{out}{err}");
+    assert!(err.contains("positions_m") && err.contains("id 7"), "{err}");
+}
+
+#[test]
+fn a_damaged_log_replays_and_diffs_as_incomplete() {
+    // Flip one byte in the compressed data of the log's last chunk: the chunk fails its check
+    // and is skipped (the writer finished, so this is damage, not truncation).
+    let bytes = std::fs::read(log()).expect("log");
+    let mut off = 8;
+    let mut chunks = Vec::new();
+    while off + 9 <= bytes.len() - 8 {
+        let len = u64::from_le_bytes(bytes[off + 1..off + 9].try_into().expect("8 bytes"));
+        let len = usize::try_from(len).expect("fits");
+        if bytes[off] == 0x06 {
+            chunks.push((off, len));
+        }
+        off += 9 + len;
+    }
+    let &(at, len) = chunks.last().expect("the log has chunks");
+    let mut damaged = bytes.clone();
+    damaged[at + 9 + len - 16] ^= 0xFF;
+    let bad = dir().join("damaged.mcap");
+    std::fs::write(&bad, &damaged).expect("write");
+
+    let (code, out, err) = cosim(&["inspect", s(&bad)]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.contains("DAMAGED") && out.contains(&format!("byte {at}")), "{out}");
+    for drive in ["dem", "fluid"] {
+        let (code, out, err) = cosim(&["replay", s(&bad), "--drive", drive]);
+        assert_eq!(code, Some(1), "{out}{err}");
+        assert!(out.starts_with("incomplete: "), "{out}");
+        assert!(out.contains("replayed identical"), "what was replayed matches: {out}");
+        assert!(out.contains("of the log, lost or incomplete"), "{out}");
+    }
+    let (code, out, err) = cosim(&["diff", s(log()), s(&bad)]);
+    assert_eq!(code, Some(1), "{out}{err}");
+    assert!(out.contains("INCOMPLETE") && out.contains("of log B"), "{out}");
+    assert!(out.contains(" 0 differ"), "{out}");
+
+    // Cut before its first chunk, a log holds no step: nothing compared is not equal.
+    let empty = dir().join("no-steps.mcap");
+    std::fs::write(&empty, &bytes[..chunks[0].0]).expect("write");
+    let (code, out, err) = cosim(&["diff", s(log()), s(&empty)]);
+    assert_eq!(code, Some(1), "{out}{err}");
+    assert!(out.contains("NOTHING COMPARED"), "{out}");
 }

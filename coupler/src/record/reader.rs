@@ -4,13 +4,18 @@
 //! chunks and unpacking them itself, so it knows the byte offset of every top-level record.
 //! A file that ends inside a record, or whose bytes stop making sense, is not an error: the
 //! outcome says it is truncated, at which byte, and everything before that point is delivered.
+//! A log whose writer finished (footer present) but with a damaged stretch inside — a chunk
+//! whose CRC or decompression fails, a record that does not parse — is damaged, not truncated:
+//! the stretch is reported ([`Damage`], and a [`LogEvent::Damaged`] where it is) and reading
+//! resumes at the next chunk of the summary's chunk index (or, without an index, after the
+//! damaged record when its framing is intact), so the intact chunks after it are delivered.
 //! Unchunked MCAP streams (the process-mode wire format) are read the same way.
 //!
 //! [`LinearReader`]: mcap::sans_io::LinearReader
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufReader, ErrorKind, Read};
+use std::io::{BufReader, ErrorKind, Read, Seek, SeekFrom};
 use std::path::Path;
 
 use mcap::records::Record;
@@ -88,6 +93,9 @@ pub enum LogEvent<'a> {
         /// Its entries.
         entries: &'a BTreeMap<String, String>,
     },
+    /// A damaged stretch, skipped: the records between the events before and after it are lost
+    /// (all of them also in [`ReadOutcome::damage`]).
+    Damaged(&'a Damage),
 }
 
 /// Where and why a log stops early.
@@ -98,6 +106,60 @@ pub struct Truncation {
     pub valid_bytes: u64,
     /// Why reading stopped there.
     pub detail: String,
+}
+
+/// A damaged stretch in the middle of a log (a chunk whose CRC or compression fails, a record
+/// that does not parse), skipped so that the intact records after it are still read.
+///
+/// A log whose writer finished has a chunk index in its summary section: reading resumes at the
+/// next indexed chunk after the damage. A log without one resumes after the damaged record when
+/// its framing (opcode and length) is intact, and otherwise stops there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Damage {
+    /// Byte offset of the damaged record.
+    pub offset: u64,
+    /// Byte offset where reading resumed (the next indexed chunk, or the record after the
+    /// damaged one); `None` when nothing after the damage could be read.
+    pub resumed_at: Option<u64>,
+    /// The chunks skipped, numbered 1.. in file order as the chunk index lists them:
+    /// `[first, last]` (when the log has a chunk index and the damage covers a chunk).
+    pub chunks: Option<[u64; 2]>,
+    /// Chunks in the chunk index (when the log has one).
+    pub chunks_indexed: Option<u64>,
+    /// Log times of the messages of the skipped chunks, ns, `[first, last]`, per the index.
+    pub log_time_ns: Option<[u64; 2]>,
+    /// The damage is in the summary section, after every message: no message is lost.
+    pub in_summary: bool,
+    /// What failed.
+    pub detail: String,
+}
+
+impl Damage {
+    /// One line: where, what failed and where reading resumed.
+    pub fn describe(&self) -> String {
+        let mut s = match (self.chunks, self.chunks_indexed) {
+            (Some([a, b]), Some(n)) if a == b => {
+                format!("chunk {a} of {n} at byte {}", self.offset)
+            }
+            (Some([a, b]), Some(n)) => format!("chunks {a}..={b} of {n} from byte {}", self.offset),
+            _ if self.in_summary => format!("summary record at byte {}", self.offset),
+            _ => format!("record at byte {}", self.offset),
+        };
+        if let Some([t0, t1]) = self.log_time_ns {
+            s.push_str(&format!(
+                " (messages at log time {:.6}..{:.6} s)",
+                t0 as f64 * 1e-9,
+                t1 as f64 * 1e-9
+            ));
+        }
+        s.push_str(&format!(": {}", self.detail));
+        match self.resumed_at {
+            Some(r) => s.push_str(&format!("; skipped up to byte {r}, where reading resumed")),
+            None if self.in_summary => s.push_str("; the rest of the summary was not read"),
+            None => s.push_str("; nothing after it could be read"),
+        }
+        s
+    }
 }
 
 /// How reading a log went.
@@ -111,18 +173,39 @@ pub struct ReadOutcome {
     pub complete: bool,
     /// A summary section (indexes, statistics) was present.
     pub has_summary: bool,
-    /// Set when the file stops early (a killed writer) or is damaged.
+    /// Set when the file stops early (a killed writer: no footer).
     pub truncation: Option<Truncation>,
+    /// Damaged stretches that were skipped, in file order (see [`Damage`]).
+    #[serde(default)]
+    pub damage: Vec<Damage>,
+    /// Messages the summary's statistics count (when the log has them): more than
+    /// [`ReadOutcome::messages`] when damage lost some.
+    #[serde(default)]
+    pub indexed_messages: Option<u64>,
     /// Messages delivered.
     pub messages: u64,
     /// Chunks read.
     pub chunks: u64,
 }
 
+impl ReadOutcome {
+    /// Whether damage before the summary section may have lost messages (so a comparison or
+    /// replay of the log is incomplete).
+    pub fn data_damaged(&self) -> bool {
+        self.damage.iter().any(|d| !d.in_summary)
+    }
+
+    /// Whether damage may have cost messages: a stretch before the summary section was
+    /// skipped, and the summary's statistics do not show every message read.
+    pub fn messages_lost(&self) -> bool {
+        self.data_damaged() && self.indexed_messages.is_none_or(|n| n > self.messages)
+    }
+}
+
 /// Reads the log at `path` front to back, handing each schema, channel, message, attachment
-/// and metadata record to `visit`. A truncated or damaged tail is reported in the outcome, not
-/// as an error; errors are: the file cannot be opened, it is not an MCAP file, or `visit`
-/// returned one.
+/// and metadata record to `visit`, and each damaged stretch ([`LogEvent::Damaged`]) where it
+/// is. A truncated tail or a damaged stretch is reported in the outcome, not as an error;
+/// errors are: the file cannot be opened, it is not an MCAP file, or `visit` returned one.
 pub fn read_log(
     path: &Path,
     mut visit: impl FnMut(LogEvent<'_>) -> Result<(), CouplerError>,
@@ -133,8 +216,12 @@ pub fn read_log(
         offset,
         detail: e.to_string(),
     };
-    let file = File::open(path).map_err(|e| io_err(0, e))?;
+    let mut file = File::open(path).map_err(|e| io_err(0, e))?;
     let file_bytes = file.metadata().map_err(|e| io_err(0, e))?.len();
+    // The footer and the summary first: they say whether the writer finished, and where the
+    // chunks are (to step over a damaged one).
+    let index = LogIndex::read(&mut file, file_bytes);
+    file.seek(SeekFrom::Start(0)).map_err(|e| io_err(0, e))?;
     let mut source = BufReader::with_capacity(1 << 20, file);
 
     let mut head = [0u8; 8];
@@ -150,8 +237,10 @@ pub fn read_log(
         path: shown.clone(),
         file_bytes,
         complete: false,
-        has_summary: false,
+        has_summary: index.summary_read,
         truncation: None,
+        damage: Vec::new(),
+        indexed_messages: index.message_count,
         messages: 0,
         chunks: 0,
     };
@@ -163,32 +252,27 @@ pub fn read_log(
         return Ok(outcome);
     }
 
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_start_magic(true)
-            .with_emit_chunks(true)
-            .with_validate_chunk_crcs(true)
-            // No record is longer than the file: a damaged length (a chunk header a killed
-            // writer never patched claims u64::MAX) is refused instead of overflowing.
-            .with_record_length_limit(usize::try_from(file_bytes).unwrap_or(usize::MAX)),
-    );
-    let mut state = State::default();
+    let mut reader = linear_reader(file_bytes);
+    let mut state = State {
+        summary_schemas: index.schemas.clone(),
+        summary_channels: index.channels.clone(),
+        ..State::default()
+    };
     let mut offset: u64 = 8;
     let mut in_summary = false;
     let mut saw_footer = false;
+    // Set when damage ended the reading of a log whose writer finished.
+    let mut stopped_complete = false;
     loop {
-        let event = match reader.next_event() {
+        // A failure at `offset`: where to go on (a framed record ends at `end`).
+        let failure: Option<(Option<u64>, String, Option<mcap::McapError>)> = match reader
+            .next_event()
+        {
             None => break,
-            Some(Ok(e)) => e,
-            Some(Err(e)) => {
-                outcome.truncation = Some(cut(offset, file_bytes, &e));
-                return Ok(outcome);
-            }
-        };
-        match event {
-            LinearReadEvent::ReadRequest(need) => {
-                // The request is the length the record claims; a damaged length must not make us
-                // allocate it. Feed at most 1 MiB at a time: the reader asks again for the rest.
+            Some(Err(e)) => Some((None, e.to_string(), Some(e))),
+            Some(Ok(LinearReadEvent::ReadRequest(need))) => {
+                // The request is the length the record claims; a damaged length must not
+                // make us allocate it. Feed at most 1 MiB at a time: the reader asks again.
                 let need = need.clamp(1, 1 << 20);
                 let n = loop {
                     match source.read(reader.insert(need)) {
@@ -198,62 +282,362 @@ pub fn read_log(
                     }
                 };
                 reader.notify_read(n);
+                None
             }
-            LinearReadEvent::Record { opcode, data } => {
+            Some(Ok(LinearReadEvent::Record { opcode, data })) => {
                 let record_end = offset + 9 + data.len() as u64;
-                let record = match mcap::parse_record(opcode, data) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        outcome.truncation = Some(damaged(offset, &e));
-                        return Ok(outcome);
-                    }
-                };
-                match record {
-                    Record::Chunk { header, data } => {
-                        // Unpack first, deliver after: a damaged chunk delivers nothing.
-                        let mut inner = Vec::new();
-                        let unpacked =
-                            mcap::read::ChunkReader::new(header, &data).and_then(|records| {
-                                for r in records {
-                                    inner.push(r?);
-                                }
-                                Ok(())
-                            });
-                        if let Err(e) = unpacked {
-                            outcome.truncation = Some(damaged(offset, &e));
-                            return Ok(outcome);
+                match take_record(opcode, data, in_summary, &mut state, &mut visit, &mut outcome) {
+                    Err(Taken::Visit(e)) => return Err(e),
+                    Err(Taken::Damaged(detail)) => Some((Some(record_end), detail, None)),
+                    Ok(kind) => {
+                        match kind {
+                            Kind::DataEnd => in_summary = true,
+                            Kind::Footer => saw_footer = true,
+                            Kind::Other => {}
                         }
-                        outcome.chunks += 1;
-                        for r in inner {
-                            state.take(r, false, &mut visit, &mut outcome)?;
-                        }
+                        offset = record_end;
+                        None
                     }
-                    Record::DataEnd(_) => in_summary = true,
-                    Record::Footer(f) => {
-                        saw_footer = true;
-                        if f.summary_start != 0 {
-                            outcome.has_summary = true;
-                        }
-                    }
-                    Record::ChunkIndex(_)
-                    | Record::Statistics(_)
-                    | Record::AttachmentIndex(_)
-                    | Record::MetadataIndex(_)
-                    | Record::SummaryOffset(_) => outcome.has_summary = true,
-                    other => state.take(other, in_summary, &mut visit, &mut outcome)?,
                 }
-                offset = record_end;
+            }
+        };
+        let Some((framed_end, detail, error)) = failure else { continue };
+        let in_summary_section = in_summary || index.summary_start.is_some_and(|s| offset >= s);
+        if in_summary_section && index.footer {
+            let d = Damage {
+                offset,
+                resumed_at: None,
+                chunks: None,
+                chunks_indexed: None,
+                log_time_ns: None,
+                in_summary: true,
+                detail,
+            };
+            visit(LogEvent::Damaged(&d))?;
+            outcome.damage.push(d);
+            stopped_complete = true;
+            break;
+        }
+        if !in_summary_section && !index.chunks.is_empty() {
+            // Step over the damage to the next chunk the index knows (or to the summary).
+            let (resume, chunks, times) = index.resume_after(offset, framed_end);
+            let d = Damage {
+                offset,
+                resumed_at: Some(resume),
+                chunks,
+                chunks_indexed: Some(index.chunks.len() as u64),
+                log_time_ns: times,
+                in_summary: false,
+                detail,
+            };
+            visit(LogEvent::Damaged(&d))?;
+            outcome.damage.push(d);
+            source.seek(SeekFrom::Start(resume)).map_err(|e| io_err(resume, e))?;
+            reader = linear_reader(file_bytes);
+            offset = resume;
+            if index.summary_start == Some(resume) {
+                in_summary = true;
+            }
+            continue;
+        }
+        match framed_end {
+            // The record's own length is intact: go on after it (the reader is there).
+            Some(end) if !in_summary_section => {
+                let d = Damage {
+                    offset,
+                    resumed_at: Some(end),
+                    chunks: None,
+                    chunks_indexed: None,
+                    log_time_ns: None,
+                    in_summary: false,
+                    detail,
+                };
+                visit(LogEvent::Damaged(&d))?;
+                outcome.damage.push(d);
+                offset = end;
+            }
+            _ if index.footer => {
+                // The writer finished, but without an index nothing after bad framing can be
+                // found again.
+                let d = Damage {
+                    offset,
+                    resumed_at: None,
+                    chunks: None,
+                    chunks_indexed: None,
+                    log_time_ns: None,
+                    in_summary: false,
+                    detail: format!(
+                        "{detail} (the log has no chunk index to find the next intact chunk)"
+                    ),
+                };
+                visit(LogEvent::Damaged(&d))?;
+                outcome.damage.push(d);
+                stopped_complete = true;
+                break;
+            }
+            // No footer: the writer did not finish, and this is where its output stops.
+            Some(_) => {
+                outcome.truncation = Some(damaged(offset, &detail));
+                return Ok(outcome);
+            }
+            None => {
+                let e = error.unwrap_or(mcap::McapError::UnexpectedEof);
+                outcome.truncation = Some(cut(offset, file_bytes, &e));
+                return Ok(outcome);
             }
         }
     }
-    outcome.complete = saw_footer;
-    if !saw_footer {
+    outcome.complete = saw_footer || stopped_complete;
+    if !outcome.complete {
         outcome.truncation = Some(Truncation {
             valid_bytes: offset,
             detail: "the file ends without a footer".to_string(),
         });
     }
     Ok(outcome)
+}
+
+fn linear_reader(file_bytes: u64) -> LinearReader {
+    LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_emit_chunks(true)
+            .with_validate_chunk_crcs(true)
+            // No record is longer than the file: a damaged length (a chunk header a killed
+            // writer never patched claims u64::MAX) is refused instead of overflowing.
+            .with_record_length_limit(usize::try_from(file_bytes).unwrap_or(usize::MAX)),
+    )
+}
+
+/// What a top-level record was, for the reading loop.
+enum Kind {
+    DataEnd,
+    Footer,
+    Other,
+}
+
+/// Why a top-level record was not taken.
+enum Taken {
+    /// `visit` failed: the reading stops with its error.
+    Visit(CouplerError),
+    /// The record is damaged (does not parse, or its chunk does not unpack).
+    Damaged(String),
+}
+
+fn take_record(
+    opcode: u8,
+    data: &[u8],
+    in_summary: bool,
+    state: &mut State,
+    visit: &mut impl FnMut(LogEvent<'_>) -> Result<(), CouplerError>,
+    outcome: &mut ReadOutcome,
+) -> Result<Kind, Taken> {
+    let record = mcap::parse_record(opcode, data).map_err(|e| Taken::Damaged(e.to_string()))?;
+    match record {
+        Record::Chunk { header, data } => {
+            // Unpack first, deliver after: a damaged chunk delivers nothing.
+            let mut inner = Vec::new();
+            mcap::read::ChunkReader::new(header, &data)
+                .and_then(|records| {
+                    for r in records {
+                        inner.push(r?);
+                    }
+                    Ok(())
+                })
+                .map_err(|e| Taken::Damaged(e.to_string()))?;
+            outcome.chunks += 1;
+            for r in inner {
+                state.take(r, false, visit, outcome).map_err(Taken::Visit)?;
+            }
+        }
+        Record::DataEnd(_) => return Ok(Kind::DataEnd),
+        Record::Footer(f) => {
+            if f.summary_start != 0 {
+                outcome.has_summary = true;
+            }
+            return Ok(Kind::Footer);
+        }
+        Record::ChunkIndex(_)
+        | Record::Statistics(_)
+        | Record::AttachmentIndex(_)
+        | Record::MetadataIndex(_)
+        | Record::SummaryOffset(_) => outcome.has_summary = true,
+        other => state.take(other, in_summary, visit, outcome).map_err(Taken::Visit)?,
+    }
+    Ok(Kind::Other)
+}
+
+/// Bytes of the footer record and the closing magic at the end of a finished log.
+const FOOTER_AND_MAGIC: u64 = 1 + 8 + 20 + 8;
+
+/// One chunk of the summary's chunk index.
+#[derive(Debug, Clone, Copy)]
+struct IndexedChunk {
+    start: u64,
+    length: u64,
+    first_ns: u64,
+    last_ns: u64,
+}
+
+/// What the footer and the summary section say (all empty when the log has neither, or they
+/// do not make sense: the reading then goes by the records alone).
+#[derive(Default)]
+struct LogIndex {
+    /// The file ends with a footer record and the closing magic.
+    footer: bool,
+    /// Where the summary section starts (when the footer names one).
+    summary_start: Option<u64>,
+    /// The summary was read whole.
+    summary_read: bool,
+    /// The chunks, in file order (empty if the summary has no sane chunk index).
+    chunks: Vec<IndexedChunk>,
+    /// Messages the statistics count.
+    message_count: Option<u64>,
+    /// Schemas and channels of the summary (for messages whose channel record was lost).
+    schemas: BTreeMap<u16, LogSchema>,
+    channels: BTreeMap<u16, LogChannel>,
+}
+
+impl LogIndex {
+    fn read(file: &mut File, file_bytes: u64) -> LogIndex {
+        let mut index = LogIndex::default();
+        if file_bytes < 8 + FOOTER_AND_MAGIC {
+            return index;
+        }
+        let footer_at = file_bytes - FOOTER_AND_MAGIC;
+        let mut tail = [0u8; FOOTER_AND_MAGIC as usize];
+        if file.seek(SeekFrom::Start(footer_at)).is_err()
+            || read_full(file, &mut tail).ok() != Some(tail.len())
+        {
+            return index;
+        }
+        let u64_at = |b: &[u8], i: usize| {
+            let mut x = [0u8; 8];
+            x.copy_from_slice(&b[i..i + 8]);
+            u64::from_le_bytes(x)
+        };
+        if tail[29..] != mcap::MAGIC[..]
+            || tail[0] != mcap::records::op::FOOTER
+            || u64_at(&tail, 1) != 20
+        {
+            return index;
+        }
+        index.footer = true;
+        let summary_start = u64_at(&tail, 9);
+        if summary_start < 8 || summary_start >= footer_at {
+            return index;
+        }
+        index.summary_start = Some(summary_start);
+        let mut chunks = Vec::new();
+        let read = (|| -> Option<()> {
+            file.seek(SeekFrom::Start(summary_start)).ok()?;
+            let mut src = BufReader::new(&mut *file);
+            let mut pos = summary_start;
+            while pos < footer_at {
+                let mut h = [0u8; 9];
+                if read_full(&mut src, &mut h).ok()? != 9 {
+                    return None;
+                }
+                let len = u64_at(&h, 1);
+                if len > footer_at - pos - 9 {
+                    return None;
+                }
+                let mut body = vec![0u8; usize::try_from(len).ok()?];
+                if read_full(&mut src, &mut body).ok()? != body.len() {
+                    return None;
+                }
+                match mcap::parse_record(h[0], &body).ok()? {
+                    Record::ChunkIndex(c) => chunks.push(IndexedChunk {
+                        start: c.chunk_start_offset,
+                        length: c.chunk_length,
+                        first_ns: c.message_start_time,
+                        last_ns: c.message_end_time,
+                    }),
+                    Record::Statistics(s) => index.message_count = Some(s.message_count),
+                    Record::Schema { header, data } => {
+                        index.schemas.insert(
+                            header.id,
+                            LogSchema {
+                                id: header.id,
+                                name: header.name,
+                                encoding: header.encoding,
+                                data: data.into_owned(),
+                            },
+                        );
+                    }
+                    Record::Channel(c) => {
+                        index.channels.insert(
+                            c.id,
+                            LogChannel {
+                                id: c.id,
+                                topic: c.topic,
+                                schema_id: c.schema_id,
+                                message_encoding: c.message_encoding,
+                                metadata: c.metadata,
+                            },
+                        );
+                    }
+                    Record::AttachmentIndex(_)
+                    | Record::MetadataIndex(_)
+                    | Record::SummaryOffset(_) => {}
+                    // Anything else is not a summary: the footer's offset is wrong.
+                    _ => return None,
+                }
+                pos += 9 + len;
+            }
+            Some(())
+        })();
+        if read.is_none() {
+            index.message_count = None;
+            index.schemas.clear();
+            index.channels.clear();
+            return index;
+        }
+        index.summary_read = true;
+        chunks.sort_by_key(|c| c.start);
+        // The index is used only if it makes sense: chunks after the magic, before the
+        // summary, not overlapping.
+        let sane = chunks.iter().all(|c| {
+            c.start >= 8
+                && c.length >= 9
+                && c.start.checked_add(c.length).is_some_and(|e| e <= summary_start)
+        }) && chunks.windows(2).all(|w| w[0].start + w[0].length <= w[1].start);
+        if sane {
+            index.chunks = chunks;
+        }
+        index
+    }
+
+    /// Where to resume after damage at byte `at` (below the summary; a record whose framing
+    /// held ends at `framed_end`), with the chunks skipped (numbered from 1) and their message
+    /// log times.
+    fn resume_after(
+        &self,
+        at: u64,
+        framed_end: Option<u64>,
+    ) -> (u64, Option<[u64; 2]>, Option<[u64; 2]>) {
+        let summary = self.summary_start.unwrap_or(u64::MAX);
+        // The chunk that starts at the damage ends where its index says. Another record ends
+        // where its length says, if that is not past the next chunk; otherwise the next chunk
+        // after the damage is where the intact data resumes.
+        let next = self.chunks.iter().find(|c| c.start > at).map_or(summary, |c| c.start);
+        let resume = match self.chunks.iter().find(|c| c.start == at) {
+            Some(c) => c.start + c.length,
+            None => framed_end.filter(|&e| e > at && e <= next).unwrap_or(next),
+        };
+        let skipped: Vec<(usize, &IndexedChunk)> = self
+            .chunks
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.start + c.length > at && c.start < resume)
+            .collect();
+        let (Some(first), Some(last)) = (skipped.first(), skipped.last()) else {
+            return (resume, None, None);
+        };
+        let t0 = skipped.iter().map(|(_, c)| c.first_ns).min().unwrap_or(0);
+        let t1 = skipped.iter().map(|(_, c)| c.last_ns).max().unwrap_or(0);
+        (resume, Some([first.0 as u64 + 1, last.0 as u64 + 1]), Some([t0, t1]))
+    }
 }
 
 fn read_full(source: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -270,7 +654,15 @@ fn read_full(source: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
 }
 
 fn cut(valid_bytes: u64, file_bytes: u64, e: &mcap::McapError) -> Truncation {
-    let detail = if matches!(e, mcap::McapError::UnexpectedEof) {
+    let past_end = match e {
+        mcap::McapError::UnexpectedEof => true,
+        // A record longer than what is left of the file: cut inside it.
+        mcap::McapError::RecordTooLarge { len, .. } => {
+            valid_bytes.saturating_add(9).saturating_add(*len) > file_bytes
+        }
+        _ => false,
+    };
+    let detail = if past_end {
         if valid_bytes == file_bytes {
             "the file ends after a whole record but without the summary and footer (the \
              writer was stopped before it finished)"
@@ -288,8 +680,8 @@ fn cut(valid_bytes: u64, file_bytes: u64, e: &mcap::McapError) -> Truncation {
     Truncation { valid_bytes, detail }
 }
 
-fn damaged(offset: u64, e: &mcap::McapError) -> Truncation {
-    Truncation { valid_bytes: offset, detail: format!("damaged record at byte {offset}: {e}") }
+fn damaged(offset: u64, detail: &str) -> Truncation {
+    Truncation { valid_bytes: offset, detail: format!("damaged record at byte {offset}: {detail}") }
 }
 
 /// Schemas and channels seen so far.
@@ -297,6 +689,10 @@ fn damaged(offset: u64, e: &mcap::McapError) -> Truncation {
 struct State {
     schemas: BTreeMap<u16, LogSchema>,
     channels: BTreeMap<u16, LogChannel>,
+    /// Those of the summary section, read first: a message whose channel record was in a
+    /// damaged chunk still has its channel.
+    summary_schemas: BTreeMap<u16, LogSchema>,
+    summary_channels: BTreeMap<u16, LogChannel>,
 }
 
 impl State {
@@ -340,6 +736,18 @@ impl State {
                 }
             }
             Record::Message { header, data } => {
+                if !self.channels.contains_key(&header.channel_id)
+                    && let Some(c) = self.summary_channels.get(&header.channel_id).cloned()
+                {
+                    if !self.schemas.contains_key(&c.schema_id)
+                        && let Some(s) = self.summary_schemas.get(&c.schema_id).cloned()
+                    {
+                        visit(LogEvent::Schema(&s))?;
+                        self.schemas.insert(s.id, s);
+                    }
+                    visit(LogEvent::Channel(&c))?;
+                    self.channels.insert(c.id, c);
+                }
                 let Some(channel) = self.channels.get(&header.channel_id) else {
                     return Err(CouplerError::LogRead {
                         path: outcome.path.clone(),

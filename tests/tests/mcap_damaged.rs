@@ -1,0 +1,125 @@
+//! A finished log with one damaged chunk in the middle (one byte of its compressed data
+//! flipped, so its CRC or its decompression fails) is damaged, not truncated: the reader skips
+//! that chunk through the summary's chunk index and delivers every message of the chunks after
+//! it; the inspector names the chunk, its byte offset and the steps lost; a comparison with the
+//! intact log is not equal ("incomplete", the lost steps listed), although every value that
+//! was compared matches. The same bytes cut short inside that chunk are truncated, not
+//! damaged. (The command-line side, `cosim diff`, `inspect` and `replay` on a damaged real
+//! log, is in coupler/tests/cli_replay.rs.)
+
+#[path = "record_common/mod.rs"]
+mod common;
+
+use std::path::Path;
+
+use coupler::compare::{CompareOptions, Verdict, compare_logs};
+use coupler::inspect::inspect;
+use coupler::record::{
+    LogHeader, LogOptions, RecordPolicy, Recorder, RecorderOptions, read_messages,
+};
+
+const STEPS: u64 = 12;
+
+/// Writes STEPS steps, one chunk per step; returns the messages sent per step.
+fn write_log(path: &Path) -> Vec<usize> {
+    let header = LogHeader::standard("thread", 1, 1, "all", Some(common::SCENE.to_string()));
+    let opts = RecorderOptions {
+        policy: RecordPolicy::All,
+        log: LogOptions { flush_every_steps: 1, flush_interval_s: 0.0, ..LogOptions::default() },
+        queue_capacity: 16,
+    };
+    let rec = Recorder::start(path, opts, &header).expect("recorder starts");
+    let mut per_step = Vec::new();
+    for step in 0..STEPS {
+        let msgs = common::step_messages(step, 20, 3, false);
+        per_step.push(msgs.len());
+        for m in msgs {
+            rec.record(step, step as f64 * common::DT_S, m).expect("recorded");
+        }
+    }
+    rec.finish().expect("finishes");
+    per_step
+}
+
+/// Byte offset and record length of every top-level chunk record (opcode 0x06).
+fn chunks(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut off = 8;
+    while off + 9 <= bytes.len() - 8 {
+        let op = bytes[off];
+        let len = u64::from_le_bytes(bytes[off + 1..off + 9].try_into().expect("8 bytes"));
+        let len = usize::try_from(len).expect("fits");
+        if op == 0x06 {
+            out.push((off, len));
+        }
+        off += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn a_damaged_middle_chunk_is_skipped_and_named() {
+    let dir = common::test_dir("damaged");
+    let full = dir.join("full.mcap");
+    let per_step = write_log(&full);
+    let total: usize = per_step.iter().sum();
+    let bytes = std::fs::read(&full).expect("log exists");
+    let chunk_list = chunks(&bytes);
+    assert!(chunk_list.len() >= STEPS as usize, "one chunk per step: {chunk_list:?}");
+
+    // Damage the chunk of step 5 (the recorder's first chunk also holds the header records):
+    // flip a byte near the end of its compressed records.
+    let (at, len) = chunk_list[5];
+    let mut damaged = bytes.clone();
+    damaged[at + 9 + len - 16] ^= 0xFF;
+    let bad = dir.join("damaged.mcap");
+    std::fs::write(&bad, &damaged).expect("write damaged");
+
+    let (read, outcome) = read_messages(&bad).expect("a damaged chunk is not an error");
+    assert!(outcome.complete, "the writer finished: {outcome:?}");
+    assert!(outcome.truncation.is_none(), "damaged, not truncated: {outcome:?}");
+    assert_eq!(outcome.damage.len(), 1, "{outcome:?}");
+    let d = &outcome.damage[0];
+    assert_eq!(d.offset, at as u64, "the damaged chunk's offset");
+    assert_eq!(d.chunks, Some([6, 6]), "chunk 6 in file order: {d:?}");
+    // Reading resumes after the damaged chunk (at its message indexes), by the next chunk.
+    let resumed = d.resumed_at.expect("resumed");
+    assert!((at + 9 + len) as u64 <= resumed && resumed <= chunk_list[6].0 as u64, "{d:?}");
+    assert!(outcome.messages_lost());
+    assert!(outcome.indexed_messages.is_some_and(|n| n > outcome.messages), "{outcome:?}");
+    // Every message but those of the damaged chunk is delivered, those after it included.
+    let (all, _) = read_messages(&full).expect("intact log");
+    assert_eq!(all.len(), total);
+    let lost = all.len() - read.len();
+    assert!(lost > 0 && lost <= per_step[5] + per_step[4], "lost {lost}");
+    let last_time = |v: &[coupler::record::reader::DecodedMessage]| v.last().map(|m| m.log_time_ns);
+    assert_eq!(last_time(&read), last_time(&all), "the last step is delivered");
+
+    let report = inspect(&bad).expect("inspects");
+    assert!(report.complete && report.truncation.is_none());
+    assert_eq!(report.damage.len(), 1);
+    let text = report.damage[0].damage.describe();
+    assert!(text.contains(&format!("chunk 6 of {}", chunk_list.len())), "{text}");
+    assert!(text.contains(&format!("byte {at}")), "{text}");
+
+    let cmp = compare_logs(&full, &bad, CompareOptions::default()).expect("compares");
+    assert_eq!(cmp.verdict, Verdict::Incomplete, "{cmp:?}");
+    assert!(!cmp.equal);
+    assert_eq!(cmp.differing_values, 0, "what was compared matches");
+    assert_eq!(cmp.not_compared.len(), 1, "{:?}", cmp.not_compared);
+    let steps = &cmp.not_compared[0].steps;
+    assert!(
+        steps.iter().any(|r| r[0] <= 5 && 5 <= r[1]),
+        "step 5 is among the steps not compared: {steps:?}"
+    );
+    assert!(
+        steps.iter().all(|r| r[0] >= 4 && r[1] <= 6),
+        "only the steps next to the damage: {steps:?}"
+    );
+
+    // The same bytes cut inside that chunk (no footer): truncated, not damaged.
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..at + len / 2]).expect("write cut");
+    let (_, outcome) = read_messages(&cut).expect("a cut log is not an error");
+    assert!(!outcome.complete && outcome.truncation.is_some() && outcome.damage.is_empty());
+}
