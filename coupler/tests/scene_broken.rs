@@ -261,3 +261,34 @@ fn ab2_with_a_courant_number_above_half() {
     let (code, _, stderr) = check(&scratch("ok-ab2.toml", &ok));
     assert_eq!(code, 0, "ab2 at cfl 0.4 is valid: {stderr}");
 }
+
+#[test]
+fn oscillation_period_shorter_than_twenty_steps() {
+    // Period 1 ms with a velocity amplitude of 0.1 m/s on Δ = 1 cm: the CFL step 0.5·0.01/0.1
+    // = 0.05 s is capped by dt_max_s = 0.01 s, and 1 ms holds a tenth of one step.
+    let text = BASE
+        .replace("gravity = true", "gravity = true\noscillatory = true")
+        .replace("duration_s = 1.0", "duration_s = 1.0\ndt_max_s = 0.01")
+        .replace(
+            "[coupling]",
+            "[forcing.oscillatory]\nperiod_s = 0.001\nvelocity_amplitude_m_s = 0.1\n[coupling]",
+        )
+        .replace(
+            "[fluid]",
+            "[domain.boundary]\nx_min = \"periodic\"\nx_max = \"periodic\"\n[fluid]",
+        );
+    expect_invalid(
+        "period",
+        &text,
+        &["forcing.oscillatory.period_s", "at least 20 steps", "coupling.dt_max_s to ≤ 5e-5"],
+    );
+}
+
+#[test]
+fn particle_wider_than_the_walls() {
+    // An 8 cm box between no-slip walls cannot hold a 10 cm sphere, wherever it is.
+    let text = with_particles(
+        "[[particles.list]]\nid = 5\ndiameter_m = 0.1\ndensity_kg_m3 = 1100.0\nposition_m = [0.04, 0.04, 0.04]\n",
+    );
+    expect_invalid("too-wide", &text, &["particle 5", "does not fit between the walls"]);
+}

@@ -70,6 +70,9 @@ impl Checker {
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
+/// Fewest fluid steps per period of the oscillatory forcing.
+const MIN_STEPS_PER_PERIOD: f64 = 20.0;
+
 /// Checks a scene; returns every problem and (meaningful only when there are none) the
 /// derived quantities.
 pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derived) {
@@ -456,14 +459,20 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
     if ph.fluid {
         let nu = s.fluid.viscosity_pa_s / s.fluid.density_kg_m3;
         let mut u = derived.oscillation.as_ref().map_or(0.0, |o| o.velocity_amplitude_m_s);
+        let mut u_from = "the oscillation's velocity amplitude";
         if ph.gravity {
             for (sp, _) in &spheres {
-                u = u.max(derive::terminal_speed_m_s(
+                let ut = derive::terminal_speed_m_s(
                     *sp,
                     s.fluid.density_kg_m3,
                     s.fluid.viscosity_pa_s,
                     g_mag,
-                ));
+                );
+                if ut > u {
+                    u = ut;
+                    u_from = "the terminal settling speed of the fastest particle (its diameter \
+                              and density)";
+                }
             }
         }
         let mut dt = cp.dt_max_s;
@@ -480,17 +489,44 @@ pub(crate) fn validate(s: &Scene, base_dir: &Path) -> (Vec<SceneProblem>, Derive
         derived.velocity_scale_m_s = (u > 0.0).then_some(u);
         if dt < cp.dt_min_s {
             let why = match limit {
-                "CFL" => format!("the CFL limit cfl·Δ/U = {}·{dx}/{u:.4}", cp.cfl),
+                "CFL" => format!(
+                    "the CFL limit cfl·Δ/U = {}·{}/{}, U being {u_from}",
+                    cp.cfl,
+                    Num(dx),
+                    Num(u)
+                ),
                 _ => format!("the explicit viscous limit Δ²/(6ν) with ν = {nu:.3e} m²/s"),
             };
             c.err(
                 "coupling.dt_min_s",
                 format!(
                     "impossible time step: the step the scene allows, {dt:.3e} s ({why}), is \
-                     below coupling.dt_min_s = {}; lower dt_min_s or coarsen the grid",
-                    cp.dt_min_s
+                     below coupling.dt_min_s = {}; lower dt_min_s or coarsen the grid, or \
+                     check the value behind the limit",
+                    Num(cp.dt_min_s)
                 ),
             );
+        }
+        if let Some(o) = &derived.oscillation
+            && o.omega_rad_s > 0.0
+        {
+            // The forcing must be resolved in time: at 20 steps per period RK3's phase and
+            // amplitude errors of a sinusoid are below 1e-3 ((ΩΔt)⁴/24 with ΩΔt = 0.31).
+            let period = 2.0 * PI / o.omega_rad_s;
+            if period < MIN_STEPS_PER_PERIOD * dt {
+                c.err(
+                    "forcing.oscillatory.period_s",
+                    format!(
+                        "= {} s is resolved by only {:.2} fluid steps of {} s (the step {limit} \
+                         allows); a period needs at least {MIN_STEPS_PER_PERIOD} steps: lengthen \
+                         it or lower coupling.dt_max_s to ≤ {}",
+                        Num(period),
+                        period / dt,
+                        Num(dt),
+                        Num(period / MIN_STEPS_PER_PERIOD)
+                    ),
+                );
+            }
         }
         derived.fluid_dt_s = Some(dt);
         derived.fluid_dt_limit = limit;
@@ -677,6 +713,12 @@ fn check_list(
                 if outside <= MAX_LISTED {
                     let rule = if b.is_periodic(a) {
                         format!("on the periodic axis its centre must lie in [0, {l})")
+                    } else if p.diameter_m > l {
+                        format!(
+                            "it does not fit between the walls, {l} m apart; make the domain \
+                             larger along {} or the particle smaller",
+                            AXES[a]
+                        )
                     } else {
                         format!(
                             "between walls its surface must lie in [0, {l}], i.e. the centre \
