@@ -1276,31 +1276,19 @@ fn read_batches(
     Ok(facts)
 }
 
-/// Checks that a path names a cosim log: opens as MCAP and has cosim channels (a log whose
-/// writer was killed before its first channel is accepted when its run metadata is there).
+/// Refuses a file that is not a cosim log ([`crate::record::reader::check_cosim_log`]).
 fn check_cosim_log(path: &Path, facts: &LogFacts) -> Result<(), CouplerError> {
-    let truncated =
-        facts.outcome.as_ref().is_some_and(|o| o.truncation.is_some() || o.data_damaged());
-    if facts.cosim_topics.is_empty()
-        && !(truncated && facts.metadata.contains_key("schema_version"))
-    {
-        let others = if facts.other_topics.is_empty() {
-            "it has no channels at all".to_string()
-        } else {
-            format!(
-                "its channels are: {}",
-                facts.other_topics.iter().cloned().collect::<Vec<_>>().join(", ")
-            )
-        };
-        return Err(CouplerError::InvalidInput {
-            what: format!("log {}", path.display()),
-            detail: format!(
-                "it is an MCAP file but not a cosim log: no cosim channel (/coupling/step, \
-                 /dem/kinematics, …); {others}. Give a log written by `cosim run`"
-            ),
-        });
-    }
-    Ok(())
+    let outcome = facts.outcome.as_ref();
+    crate::record::reader::check_cosim_log(
+        path,
+        &crate::record::reader::LogKind {
+            file_bytes: outcome.map_or(0, |o| o.file_bytes),
+            cosim_topics: facts.cosim_topics.len(),
+            other_topics: facts.other_topics.iter().map(String::as_str).collect(),
+            cut: outcome.is_some_and(|o| o.truncation.is_some() || o.data_damaged()),
+            has_run_metadata: facts.metadata.contains_key("schema_version"),
+        },
+    )
 }
 
 /// Compares the logs at `a` and `b` step by step. Errors (exit status 2 in the CLI): a file is

@@ -64,3 +64,16 @@ fn version_prints() {
     assert_eq!(code, 0);
     assert!(out.contains(env!("CARGO_PKG_VERSION")), "{out}");
 }
+
+#[test]
+fn protocol_schema_is_json_without_rustdoc_syntax() {
+    // The frame schema's descriptions come from doc comments: they are read by people writing
+    // a backend in another language, so no intra-doc link (`[`Type`]`, `crate::…`) may leak.
+    let (code, out, err) = cosim(&["protocol"]);
+    assert_eq!(code, 0, "{err}");
+    let schema: serde_json::Value = serde_json::from_str(&out).expect("JSON Schema on stdout");
+    assert!(schema.is_object());
+    for leak in ["[`", "crate::", "super::"] {
+        assert!(!out.contains(leak), "the schema holds {leak:?}");
+    }
+}

@@ -112,6 +112,17 @@ fn inspect_complete_truncated_and_bad_files() {
     let (code, _, err) = cosim(&["diff", s(&log), s(&foreign)]);
     assert_eq!(code, Some(2));
     assert!(err.contains("not a cosim log"), "{err}");
+    // An empty file, or one cut inside the magic, is no log at all (not "an MCAP file").
+    for n in [0, 5] {
+        let short = dir.join(format!("short{n}.mcap"));
+        std::fs::write(&short, &std::fs::read(&log).expect("log")[..n]).expect("write");
+        for args in [vec!["inspect", s(&short)], vec!["diff", s(&log), s(&short)]] {
+            let (code, _, err) = cosim(&args);
+            assert_eq!(code, Some(2), "{err}");
+            assert!(err.contains(&format!("it holds {n} bytes")), "{err}");
+            assert!(!err.contains("it is an MCAP file"), "{err}");
+        }
+    }
 }
 
 #[test]

@@ -69,6 +69,34 @@ impl Default for BedSpec {
     }
 }
 
+/// Cells of the insertion grid per axis: cells at least `d_max` wide (so an overlap is always
+/// with a particle of the 27 cells around), as fine as that allows, but at most 8 per particle
+/// (and 4096 per axis) in all, merging cells on the finest axis first: a few grains in a big
+/// world get a coarse grid rather than one that does not fit in memory.
+fn insertion_cells(ext: &Vec3, d_max: f64, particles: usize) -> [usize; 3] {
+    let cap = 8 * particles.max(8);
+    let mut n = [1usize; 3];
+    for a in 0..3 {
+        let f = (ext[a] / d_max).floor();
+        n[a] = if f >= 4096.0 {
+            4096
+        } else if f >= 1.0 {
+            f as usize
+        } else {
+            1
+        };
+    }
+    while n[0] * n[1] * n[2] > cap {
+        // Halve the axis with the most cells (the first of equals).
+        let a = (0..3).fold(0, |b, a| if n[a] > n[b] { a } else { b });
+        n[a] = n[a].div_ceil(2).max(1);
+        if n[a] == 1 && n.iter().all(|&m| m == 1) {
+            break;
+        }
+    }
+    n
+}
+
 /// Places the spheres of `spec` at random without overlap (largest class first), at rest.
 /// Overlaps across periodic boundaries of `world` are checked with the minimum image.
 pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemError> {
@@ -106,19 +134,9 @@ pub fn insert_random(spec: &BedSpec, world: &World) -> Result<Particles, DemErro
     }
     let d_max = spec.classes.iter().map(|c| c.diameter_m).fold(0.0, f64::max);
     let ext = world.extent_m();
-    let mut n_cell = [1usize; 3];
-    for a in 0..3 {
-        n_cell[a] = ((ext[a] / d_max).floor() as usize).clamp(1, 4096);
-    }
+    let total: usize = spec.classes.iter().map(|c| c.count).sum();
+    let n_cell = insertion_cells(&ext, d_max, total);
     let total_cells = n_cell[0] * n_cell[1] * n_cell[2];
-    if total_cells > 50_000_000 {
-        return Err(DemError::InvalidParameter {
-            field: "world extent / largest diameter".into(),
-            value: format!("{total_cells} cells"),
-            allowed: "<= 5e7".into(),
-            reason: "the insertion grid would not fit in memory; shrink the world".into(),
-        });
-    }
     let cell_of = |x: &Vec3| -> [usize; 3] {
         let mut c = [0; 3];
         for a in 0..3 {

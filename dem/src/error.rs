@@ -35,7 +35,7 @@ pub enum DemError {
     /// A particle lies outside the domain along a non-periodic axis.
     #[error(
         "particle {id} at ({x_m}, {y_m}, {z_m}) m is outside the domain along axis {axis} \
-         [{min_m}, {max_m}] m: enlarge the domain, add a wall, or make the axis periodic"
+         [{min_m}, {max_m}] m: {fix}"
     )]
     OutsideDomain {
         /// Stable id of the particle.
@@ -52,6 +52,9 @@ pub enum DemError {
         min_m: f64,
         /// Domain upper bound on that axis, m.
         max_m: f64,
+        /// What to do: with a wall at the side it left, the contacts were too soft for its
+        /// speed; without one, the domain needs a wall or a periodic axis.
+        fix: String,
     },
     /// Random insertion could not place a particle.
     #[error(

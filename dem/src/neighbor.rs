@@ -536,6 +536,23 @@ pub(crate) fn check_domain(p: &Particles, world: &World) -> Result<(), DemError>
             let out = !x[a].is_finite()
                 || (!world.periodic[a] && (x[a] < world.min_m[a] || x[a] > world.max_m[a]));
             if out {
+                // A plane wall on the bound it crossed, facing into the domain.
+                let bound = if x[a] < world.min_m[a] { world.min_m[a] } else { world.max_m[a] };
+                let walled = x[a].is_finite()
+                    && world
+                        .walls
+                        .iter()
+                        .any(|w| w.normal[a].abs() > 0.999 && (w.point_m[a] - bound).abs() <= 1e-9);
+                let fix = if walled {
+                    format!(
+                        "it went through the wall at {} = {bound} m, so its contacts are too \
+                         soft for its speed (an overlap reached its radius): raise the normal \
+                         stiffness, or start the particles slower or closer to the wall",
+                        ["x", "y", "z"][a]
+                    )
+                } else {
+                    "enlarge the domain, add a wall, or make the axis periodic".to_string()
+                };
                 return Err(DemError::OutsideDomain {
                     id: p.id[i],
                     x_m: x.x,
@@ -544,6 +561,7 @@ pub(crate) fn check_domain(p: &Particles, world: &World) -> Result<(), DemError>
                     axis: a,
                     min_m: world.min_m[a],
                     max_m: world.max_m[a],
+                    fix,
                 });
             }
         }

@@ -5,7 +5,9 @@
 //! kinetic-energy threshold with a resting bed (overlaps below 2 % of the small radius, every
 //! particle above the floor, bed centroid lower than at insertion); a saved bed reloads bit for
 //! bit; a bed file with only its header is refused by name, and a few tiny grains in a large
-//! box load with a neighbour grid of bounded size (it used to ask for gigabytes).
+//! box load with a neighbour grid of bounded size (it used to ask for gigabytes), and a few
+//! grains inserted in a 16 m world use a merged insertion grid that finds the same free
+//! places as a fine one.
 
 use dem::bed::{self, BedSpec, SettleParams, SizeClass};
 use dem::{ContactLaw, DemError, Gravity, Particles, Vec3, Wall, World};
@@ -89,6 +91,13 @@ fn impossible_packing_and_bad_input_are_named() {
     bed::save(&p, &f).expect("save");
     let e = bed::load_checked(&f, &w, 1e-4).expect_err("outside must be refused");
     assert!(matches!(e, DemError::OutsideDomain { id: 3, axis: 1, .. }), "{e:?}");
+    assert!(e.to_string().contains("add a wall"), "no wall at y = 0.3: {e}");
+    // Below the floor: it went through a wall, and the fix is stiffer contacts.
+    let mut p = Particles::new();
+    p.push_ball(4, 0, Vec3::new(0.01, -0.001, 0.01), 0.005, 1000.0).expect("push");
+    bed::save(&p, &f).expect("save");
+    let e = bed::load_checked(&f, &w, 1e-4).expect_err("outside must be refused");
+    assert!(e.to_string().contains("went through the wall at y = 0 m"), "{e}");
     // A file with a broken number names the line.
     std::fs::write(
         &f,
@@ -168,4 +177,30 @@ fn an_empty_bed_file_is_refused_and_tiny_grains_in_a_big_box_load() {
     let q = bed::load_checked(&tiny, &w, 0.2 * r).expect("load");
     assert_eq!(q.len(), 2);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn few_grains_in_a_huge_world_insert_without_overlap() {
+    // 180 grains in a 16 m cube: a grid of 15 mm cells would be 1066³ = 1.2e9 cells (it used
+    // to be refused as "would not fit in memory"); merged cells still find every overlap.
+    let w = World::new(Vec3::zeros(), Vec3::repeat(16.0), [true, false, true], Gravity::Off)
+        .expect("world");
+    let mut s = spec(7);
+    s.region_max_m = Vec3::repeat(16.0);
+    let p = bed::insert_random(&s, &w).expect("insertion in a huge world");
+    assert_eq!(p.len(), 180);
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            let d = w.min_image(p.position_m[j] - p.position_m[i], &w.extent_m()).norm();
+            assert!(d >= p.radius_m[i] + p.radius_m[j], "{i} and {j} overlap");
+        }
+    }
+    // Packed tight in a small corner of that world, the coarse grid still separates them.
+    s.region_max_m = Vec3::new(0.04, 0.12, 0.04);
+    let q = bed::insert_random(&s, &w).expect("insertion in a corner");
+    // A 0.12 m world (8³ cells of 15 mm, no wrap reaching the corner) gives the same bed.
+    let small = World::new(Vec3::zeros(), Vec3::repeat(0.12), [true, false, true], Gravity::Off)
+        .expect("world");
+    let r = bed::insert_random(&s, &small).expect("insertion in the small world");
+    assert_eq!(q.position_m, r.position_m, "the grid does not change which places are free");
 }

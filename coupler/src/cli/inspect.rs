@@ -5,6 +5,7 @@ use std::path::Path;
 use super::Outcome;
 use crate::CouplerError;
 use crate::inspect::{InspectReport, inspect};
+use crate::record::reader::{LogKind, check_cosim_log};
 use crate::schema::Channel;
 
 /// Summarises the log at `path` on stdout (text, or JSON with `json`). Invalid input (exit
@@ -38,25 +39,25 @@ pub(super) fn run(path: &Path, json: bool) -> Result<Outcome, CouplerError> {
     Ok(Outcome::Ok)
 }
 
-/// An MCAP file with no cosim channel is not a cosim log — unless its writer was killed before
-/// the first channel record, which the run metadata (written first) shows.
+/// Refuses a file that is not a cosim log ([`check_cosim_log`]).
 fn check_cosim(report: &InspectReport) -> Result<(), CouplerError> {
-    let ours = report.channels.iter().any(|c| Channel::from_topic(&c.topic).is_some());
-    let cut_early = report.truncation.is_some() && report.metadata.contains_key("schema_version");
-    if ours || cut_early {
-        return Ok(());
-    }
-    let others: Vec<&str> = report.channels.iter().map(|c| c.topic.as_str()).collect();
-    Err(CouplerError::InvalidInput {
-        what: format!("log {}", report.path),
-        detail: format!(
-            "it is an MCAP file but not a cosim log: no cosim channel (/coupling/step, \
-             /dem/kinematics, …); {}. Give a log written by `cosim run`",
-            if others.is_empty() {
-                "it has no channels at all".to_string()
-            } else {
-                format!("its channels are: {}", others.join(", "))
-            }
-        ),
-    })
+    check_cosim_log(
+        std::path::Path::new(&report.path),
+        &LogKind {
+            file_bytes: report.file_bytes,
+            cosim_topics: report
+                .channels
+                .iter()
+                .filter(|c| Channel::from_topic(&c.topic).is_some())
+                .count(),
+            other_topics: report
+                .channels
+                .iter()
+                .filter(|c| Channel::from_topic(&c.topic).is_none())
+                .map(|c| c.topic.as_str())
+                .collect(),
+            cut: report.truncation.is_some() || !report.damage.is_empty(),
+            has_run_metadata: report.metadata.contains_key("schema_version"),
+        },
+    )
 }

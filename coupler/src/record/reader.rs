@@ -831,6 +831,49 @@ pub fn read_messages(path: &Path) -> Result<(Vec<DecodedMessage>, ReadOutcome), 
     Ok((out, outcome))
 }
 
+/// What is known of a log when deciding whether it is a cosim log at all.
+pub struct LogKind<'a> {
+    /// Size of the file, bytes.
+    pub file_bytes: u64,
+    /// Topics of the log that are cosim channels.
+    pub cosim_topics: usize,
+    /// Topics of the log that are not.
+    pub other_topics: Vec<&'a str>,
+    /// The log stops early or is damaged (its channel records may be what was lost).
+    pub cut: bool,
+    /// Its run metadata (written first by cosim) was read.
+    pub has_run_metadata: bool,
+}
+
+/// Refuses a file that is not a cosim log (for `inspect`, `diff` and `replay`): one too short
+/// to hold the MCAP magic, or an MCAP file with no cosim channel. A log whose writer was killed
+/// before its first channel record is one, when the run metadata (written first) is there.
+pub fn check_cosim_log(path: &Path, kind: &LogKind<'_>) -> Result<(), CouplerError> {
+    let refuse = |detail: String| {
+        Err(CouplerError::InvalidInput { what: format!("log {}", path.display()), detail })
+    };
+    if kind.file_bytes < 8 {
+        return refuse(format!(
+            "it holds {} bytes, fewer than the 8 of the MCAP magic that starts every log: its \
+             writer stopped before writing anything, or this is not a log. Give a log written \
+             by `cosim run`",
+            kind.file_bytes
+        ));
+    }
+    if kind.cosim_topics > 0 || (kind.cut && kind.has_run_metadata) {
+        return Ok(());
+    }
+    let others = if kind.other_topics.is_empty() {
+        "it has no channels at all".to_string()
+    } else {
+        format!("its channels are: {}", kind.other_topics.join(", "))
+    };
+    refuse(format!(
+        "it is an MCAP file but not a cosim log: no cosim channel (/coupling/step, \
+         /dem/kinematics, …); {others}. Give a log written by `cosim run`"
+    ))
+}
+
 /// Refuses a log whose run metadata names a message schema this build cannot decode (before
 /// its messages fail one by one with an unknown field).
 pub fn check_log_schema(

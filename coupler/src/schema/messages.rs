@@ -285,7 +285,7 @@ pub struct Fault {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Hello {
-    /// Semver of the schema the sender speaks ([`super::SCHEMA_VERSION`] for this build).
+    /// Semver of the schema the sender speaks (the build's schema version).
     pub schema_version: String,
     /// The sender's role.
     pub side: Side,

@@ -209,7 +209,7 @@ pub fn frame_schema() -> String {
     serde_json::to_string_pretty(&schema).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
 }
 
-/// How the bulk arrays ([`crate::schema::F64Array`], …) of a frame travel.
+/// How the bulk arrays (the number and id arrays) of a frame travel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Bulk {
