@@ -135,6 +135,19 @@ pub struct Damage {
 }
 
 impl Damage {
+    /// Damage at byte `offset`, before the summary, with nothing known of where it ends.
+    fn at(offset: u64, detail: String) -> Self {
+        Self {
+            offset,
+            resumed_at: None,
+            chunks: None,
+            chunks_indexed: None,
+            log_time_ns: None,
+            in_summary: false,
+            detail,
+        }
+    }
+
     /// One line: where, what failed and where reading resumed.
     pub fn describe(&self) -> String {
         let mut s = match (self.chunks, self.chunks_indexed) {
@@ -304,17 +317,8 @@ pub fn read_log(
         let Some((framed_end, detail, error)) = failure else { continue };
         let in_summary_section = in_summary || index.summary_start.is_some_and(|s| offset >= s);
         if in_summary_section && index.footer {
-            let d = Damage {
-                offset,
-                resumed_at: None,
-                chunks: None,
-                chunks_indexed: None,
-                log_time_ns: None,
-                in_summary: true,
-                detail,
-            };
-            visit(LogEvent::Damaged(&d))?;
-            outcome.damage.push(d);
+            let d = Damage { in_summary: true, ..Damage::at(offset, detail) };
+            report(d, &mut visit, &mut outcome)?;
             stopped_complete = true;
             break;
         }
@@ -322,16 +326,13 @@ pub fn read_log(
             // Step over the damage to the next chunk the index knows (or to the summary).
             let (resume, chunks, times) = index.resume_after(offset, framed_end);
             let d = Damage {
-                offset,
                 resumed_at: Some(resume),
                 chunks,
                 chunks_indexed: Some(index.chunks.len() as u64),
                 log_time_ns: times,
-                in_summary: false,
-                detail,
+                ..Damage::at(offset, detail)
             };
-            visit(LogEvent::Damaged(&d))?;
-            outcome.damage.push(d);
+            report(d, &mut visit, &mut outcome)?;
             source.seek(SeekFrom::Start(resume)).map_err(|e| io_err(resume, e))?;
             reader = linear_reader(file_bytes);
             offset = resume;
@@ -343,35 +344,16 @@ pub fn read_log(
         match framed_end {
             // The record's own length is intact: go on after it (the reader is there).
             Some(end) if !in_summary_section => {
-                let d = Damage {
-                    offset,
-                    resumed_at: Some(end),
-                    chunks: None,
-                    chunks_indexed: None,
-                    log_time_ns: None,
-                    in_summary: false,
-                    detail,
-                };
-                visit(LogEvent::Damaged(&d))?;
-                outcome.damage.push(d);
+                let d = Damage { resumed_at: Some(end), ..Damage::at(offset, detail) };
+                report(d, &mut visit, &mut outcome)?;
                 offset = end;
             }
             _ if index.footer => {
                 // The writer finished, but without an index nothing after bad framing can be
                 // found again.
-                let d = Damage {
-                    offset,
-                    resumed_at: None,
-                    chunks: None,
-                    chunks_indexed: None,
-                    log_time_ns: None,
-                    in_summary: false,
-                    detail: format!(
-                        "{detail} (the log has no chunk index to find the next intact chunk)"
-                    ),
-                };
-                visit(LogEvent::Damaged(&d))?;
-                outcome.damage.push(d);
+                let detail =
+                    format!("{detail} (the log has no chunk index to find the next intact chunk)");
+                report(Damage::at(offset, detail), &mut visit, &mut outcome)?;
                 stopped_complete = true;
                 break;
             }
@@ -395,6 +377,17 @@ pub fn read_log(
         });
     }
     Ok(outcome)
+}
+
+/// Hands the damaged stretch `d` to `visit` where it is, and records it in the outcome.
+fn report(
+    d: Damage,
+    visit: &mut impl FnMut(LogEvent<'_>) -> Result<(), CouplerError>,
+    outcome: &mut ReadOutcome,
+) -> Result<(), CouplerError> {
+    visit(LogEvent::Damaged(&d))?;
+    outcome.damage.push(d);
+    Ok(())
 }
 
 fn linear_reader(file_bytes: u64) -> LinearReader {
