@@ -612,7 +612,9 @@ impl Comparator {
         // No common step says more than "steps on one side only" (which it implies).
         let verdict = if self.differing_values > 0 {
             Verdict::Different
-        } else if self.common_steps == 0 {
+        } else if self.common_steps == 0 && self.not_compared.is_empty() {
+            // (With steps left out for damage, it is incomplete, not a comparison of disjoint
+            // logs.)
             Verdict::NothingCompared
         } else if self.options.require_same_steps && one_sided {
             Verdict::Different

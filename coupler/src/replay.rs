@@ -446,6 +446,10 @@ struct StepLimits {
     fixed: Option<u32>,
     /// The shortest DEM sub-step the scene can ask for: t_c / [`MAX_SUBSTEP_SAFETY_FACTOR`].
     dt_sub_min_s: f64,
+    /// The run's DEM side was an external program (`transport.dem.process`): its stable
+    /// sub-step, and so the sub-step counts it was asked for, are its own, not bounded by the
+    /// built-in DEM's contact time.
+    external_dem: bool,
 }
 
 impl StepLimits {
@@ -457,7 +461,8 @@ impl StepLimits {
             SubstepRequest::Fixed(n) => Some(n),
             SubstepRequest::Auto => None,
         };
-        Ok(StepLimits { dt_max_s: opts.dt_max_s, fixed, dt_sub_min_s })
+        let external_dem = scene.scene.transport.dem.process.is_some();
+        Ok(StepLimits { dt_max_s: opts.dt_max_s, fixed, dt_sub_min_s, external_dem })
     }
 
     /// The problem with a step control, if any: (field, what is wrong).
@@ -478,9 +483,13 @@ impl StepLimits {
                 ),
             ));
         }
-        let most = crate::substep::stable_count(c.dt_s, self.dt_sub_min_s)
-            .unwrap_or(u32::MAX)
-            .max(self.fixed.unwrap_or(0));
+        let most = if self.external_dem {
+            u32::MAX
+        } else {
+            crate::substep::stable_count(c.dt_s, self.dt_sub_min_s)
+                .unwrap_or(u32::MAX)
+                .max(self.fixed.unwrap_or(0))
+        };
         if c.n_sub == 0 || c.n_sub > most {
             return Some((
                 "n_sub",

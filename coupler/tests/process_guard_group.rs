@@ -125,3 +125,58 @@ fn a_clean_end_leaves_no_grandchild_behind() {
     assert_eq!(code, Some(0), "{err}");
     assert_gone(pid, "clean end");
 }
+
+#[test]
+fn an_interrupted_run_takes_its_children_with_it() {
+    // The children are in groups of their own, so the terminal's Ctrl-C reaches only cosim:
+    // on SIGINT it kills their groups (the worker and the `sleep` it left running), then dies
+    // of the signal.
+    use std::os::unix::process::ExitStatusExt;
+    let dir = dir_for("interrupt");
+    let script = format!(
+        "sleep 30 >/dev/null 2>&1 & echo $! > grandchild.pid; echo $$ > child.pid; exec {:?} worker dem",
+        env!("CARGO_BIN_EXE_cosim")
+    );
+    let cmd = ["sh", "-c", script.as_str()];
+    // Long enough (20 s of 1 ms steps) to be interrupted mid-run.
+    let scene = format!(
+        "{}\n[transport.dem]\nprocess = {cmd:?}\n",
+        SCENE.replace("duration_s = 0.005", "duration_s = 20.0")
+    );
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, scene).expect("scene");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(["run", "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .arg(&path)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("cosim runs");
+    let t0 = Instant::now();
+    let read_pid = |name: &str| -> Option<u32> {
+        std::fs::read_to_string(dir.join(name)).ok()?.trim().parse().ok()
+    };
+    let (grandchild, child) = loop {
+        if let (Some(g), Some(c)) = (read_pid("grandchild.pid"), read_pid("child.pid")) {
+            break (g, c);
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "the DEM side never started");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // Let the run get going, then interrupt it as Ctrl-C would.
+    std::thread::sleep(Duration::from_millis(500));
+    let sent = Command::new("kill").args(["-INT", &run.id().to_string()]).status();
+    assert!(sent.is_ok_and(|s| s.success()), "kill -INT");
+    let status = run.wait().expect("cosim ends");
+    assert_eq!(status.signal(), Some(2), "cosim dies of SIGINT: {status:?}");
+    assert_gone(grandchild, "interrupt");
+    let t1 = Instant::now();
+    while std::path::Path::new(&format!("/proc/{child}")).exists()
+        && !std::fs::read_to_string(format!("/proc/{child}/stat"))
+            .unwrap_or_default()
+            .contains(") Z")
+    {
+        assert!(t1.elapsed() < Duration::from_secs(5), "the worker (pid {child}) outlived the run");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

@@ -15,7 +15,7 @@ use std::path::Path;
 use coupler::compare::{CompareOptions, Verdict, compare_logs};
 use coupler::inspect::inspect;
 use coupler::record::{
-    LogHeader, LogOptions, RecordPolicy, Recorder, RecorderOptions, read_messages,
+    LogCompression, LogHeader, LogOptions, RecordPolicy, Recorder, RecorderOptions, read_messages,
 };
 
 const STEPS: u64 = 12;
@@ -122,4 +122,71 @@ fn a_damaged_middle_chunk_is_skipped_and_named() {
     std::fs::write(&cut, &bytes[..at + len / 2]).expect("write cut");
     let (_, outcome) = read_messages(&cut).expect("a cut log is not an error");
     assert!(!outcome.complete && outcome.truncation.is_some() && outcome.damage.is_empty());
+}
+
+/// Writes a short log with uncompressed chunks (one per step).
+fn write_plain_log(path: &Path) {
+    let header = LogHeader::standard("thread", 1, 1, "all", Some(common::SCENE.to_string()));
+    let log = LogOptions {
+        flush_every_steps: 1,
+        flush_interval_s: 0.0,
+        compression: LogCompression::None,
+        ..LogOptions::default()
+    };
+    let opts = RecorderOptions { policy: RecordPolicy::All, log, queue_capacity: 16 };
+    let rec = Recorder::start(path, opts, &header).expect("recorder starts");
+    for step in 0..STEPS {
+        for m in common::step_messages(step, 20, 3, false) {
+            rec.record(step, step as f64 * common::DT_S, m).expect("recorded");
+        }
+    }
+    rec.finish().expect("finishes");
+}
+
+#[test]
+fn crafted_lengths_are_damage_not_aborts() {
+    let dir = common::test_dir("crafted");
+    let plain = dir.join("plain.mcap");
+    write_plain_log(&plain);
+    let bytes = std::fs::read(&plain).expect("log exists");
+    let chunk_list = chunks(&bytes);
+    let n = bytes.len();
+
+    // 1. A footer whose summary offset points 8 bytes before the footer: the summary reader
+    // must not wrap its length check (it used to, and then asked for 2^57 bytes).
+    let mut f = bytes.clone();
+    f[n - 28..n - 20].copy_from_slice(&((n - 37 - 8) as u64).to_le_bytes());
+    let bad = dir.join("footer.mcap");
+    std::fs::write(&bad, &f).expect("write");
+    let (read, _) = read_messages(&bad).expect("a bad footer is not an error");
+    assert!(!read.is_empty(), "the data section is still read");
+
+    // 2. An uncompressed chunk without a CRC whose first inner record claims 2^50 bytes: damage
+    // named by the reader, not an allocation of a petabyte.
+    let (at, _) = chunk_list[3];
+    let body = at + 9;
+    let compression_len =
+        u32::from_le_bytes(f[body + 28..body + 32].try_into().expect("4 bytes")) as usize;
+    assert_eq!(compression_len, 0, "an uncompressed chunk");
+    let mut c = bytes.clone();
+    c[body + 24..body + 28].fill(0); // no CRC to stop it first
+    let inner = body + 32 + compression_len + 8;
+    c[inner + 1..inner + 9].copy_from_slice(&(1u64 << 50).to_le_bytes());
+    let bad = dir.join("inner.mcap");
+    std::fs::write(&bad, &c).expect("write");
+    let (_, outcome) = read_messages(&bad).expect("a bad chunk is not an error");
+    assert_eq!(outcome.damage.len(), 1, "{outcome:?}");
+    assert_eq!(outcome.damage[0].offset, at as u64);
+
+    // 3. A footer pointing into the data section (not at a summary) and a damaged chunk after
+    // that point: data damage, messages lost, not "damage in the summary".
+    let mut d = bytes.clone();
+    let (at7, len7) = chunk_list[7];
+    d[n - 28..n - 20].copy_from_slice(&(chunk_list[5].0 as u64).to_le_bytes());
+    d[at7 + 9 + len7 - 16] ^= 0xFF;
+    let bad = dir.join("misdirected.mcap");
+    std::fs::write(&bad, &d).expect("write");
+    let (_, outcome) = read_messages(&bad).expect("reads");
+    assert!(outcome.damage.iter().any(|x| !x.in_summary), "{outcome:?}");
+    assert!(outcome.data_damaged(), "{outcome:?}");
 }

@@ -334,6 +334,8 @@ pub fn main() -> ExitCode {
             .or_else(|| p.downcast_ref::<&str>().copied())
             .unwrap_or("");
         if msg.starts_with("failed printing to stdout") {
+            // `exit` runs no destructor: the child sides' groups go first.
+            crate::transport::process::kill_all_children();
             if msg.contains("Broken pipe") {
                 std::process::exit(i32::from(exit::BROKEN_PIPE));
             }

@@ -390,6 +390,44 @@ fn report(
     Ok(())
 }
 
+/// The most bytes a chunk may claim to unpack to (ours hold about 1 MiB, or one large message):
+/// a damaged or crafted size or record length beyond it is refused, not allocated.
+const MAX_CHUNK_CONTENT: usize = 1 << 30;
+
+/// Unpacks the records of the chunk record `body` (opcode `opcode`): decompressed and checked
+/// against its CRC whole before any record is returned, with every length it claims (the
+/// uncompressed size, each inner record) at most [`MAX_CHUNK_CONTENT`].
+fn unpack_chunk(opcode: u8, body: &[u8]) -> Result<Vec<Record<'static>>, String> {
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_emit_chunks(false)
+            .with_validate_chunk_crcs(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(MAX_CHUNK_CONTENT),
+    );
+    let mut head = [0u8; 9];
+    head[0] = opcode;
+    head[1..].copy_from_slice(&(body.len() as u64).to_le_bytes());
+    let mut src = head.as_slice().chain(body);
+    let mut records = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| e.to_string())? {
+            LinearReadEvent::ReadRequest(need) => {
+                let buf = reader.insert(need.clamp(1, 1 << 20));
+                let n = src.read(buf).map_err(|e| e.to_string())?;
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                let r = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
+                records.push(r.into_owned());
+            }
+        }
+    }
+    Ok(records)
+}
+
 fn linear_reader(file_bytes: u64) -> LinearReader {
     LinearReader::new_with_options(
         LinearReaderOptions::default()
@@ -427,17 +465,9 @@ fn take_record(
 ) -> Result<Kind, Taken> {
     let record = mcap::parse_record(opcode, data).map_err(|e| Taken::Damaged(e.to_string()))?;
     match record {
-        Record::Chunk { header, data } => {
+        Record::Chunk { .. } => {
             // Unpack first, deliver after: a damaged chunk delivers nothing.
-            let mut inner = Vec::new();
-            mcap::read::ChunkReader::new(header, &data)
-                .and_then(|records| {
-                    for r in records {
-                        inner.push(r?);
-                    }
-                    Ok(())
-                })
-                .map_err(|e| Taken::Damaged(e.to_string()))?;
+            let inner = unpack_chunk(opcode, data).map_err(Taken::Damaged)?;
             outcome.chunks += 1;
             for r in inner {
                 state.take(r, false, visit, outcome).map_err(Taken::Visit)?;
@@ -520,7 +550,6 @@ impl LogIndex {
         if summary_start < 8 || summary_start >= footer_at {
             return index;
         }
-        index.summary_start = Some(summary_start);
         let mut chunks = Vec::new();
         let read = (|| -> Option<()> {
             file.seek(SeekFrom::Start(summary_start)).ok()?;
@@ -532,7 +561,8 @@ impl LogIndex {
                     return None;
                 }
                 let len = u64_at(&h, 1);
-                if len > footer_at - pos - 9 {
+                // `pos < footer_at`; a record needs its 9-byte head and its body before it.
+                if footer_at - pos < 9 || len > footer_at - pos - 9 {
                     return None;
                 }
                 let mut body = vec![0u8; usize::try_from(len).ok()?];
@@ -586,7 +616,10 @@ impl LogIndex {
             index.channels.clear();
             return index;
         }
+        // Only a summary that reads whole vouches for its offset: a damaged footer pointing
+        // into the data must not make data damage look like summary damage.
         index.summary_read = true;
+        index.summary_start = Some(summary_start);
         chunks.sort_by_key(|c| c.start);
         // The index is used only if it makes sense: chunks after the magic, before the
         // summary, not overlapping.

@@ -162,6 +162,7 @@ impl ChildSide {
         let mut child = cmd.spawn().map_err(|e| {
             fail(format!("cannot start it: {e} (check the program exists and is executable)"))
         })?;
+        register_group(&child);
         let (Some(stdin), Some(stdout), Some(stderr)) =
             (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
@@ -265,7 +266,7 @@ impl ChildSide {
     fn reap(&mut self) -> String {
         kill_group(&self.child);
         self.reaped = true;
-        match self.child.wait() {
+        match reap_registered(&mut self.child) {
             Ok(st) => describe_status(st),
             Err(e) => format!("ended, but its status cannot be read: {e}"),
         }
@@ -582,6 +583,56 @@ impl Drop for ChildSide {
     }
 }
 
+/// The process groups of the live child sides of this process (their pids), for
+/// [`kill_all_children`]. A group leaves before its child is reaped, under the lock, so a group
+/// killed from here still belongs to our child.
+static GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
+
+/// Adds the group of a child just started; the first one also starts the signal watcher.
+fn register_group(child: &Child) {
+    static WATCHER: std::sync::Once = std::sync::Once::new();
+    WATCHER.call_once(|| {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        // A child in a group of its own does not get the terminal's Ctrl-C (or its hang-up):
+        // on SIGINT, SIGTERM or SIGHUP this thread kills every child group, then lets the
+        // signal do what it would have done (end cosim). Best effort: without the thread, the
+        // groups are still killed whenever cosim ends in an orderly way.
+        if let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) {
+            let _ = std::thread::Builder::new().name("cosim-signals".into()).spawn(move || {
+                if let Some(sig) = signals.forever().next() {
+                    kill_all_children();
+                    let _ = signal_hook::low_level::emulate_default_handler(sig);
+                    std::process::exit(128 + sig);
+                }
+            });
+        }
+    });
+    if let Ok(mut g) = GROUPS.lock() {
+        g.push(child.id());
+    }
+}
+
+/// Reaps `child` after removing its group from the registry.
+fn reap_registered(child: &mut Child) -> std::io::Result<std::process::ExitStatus> {
+    if let Ok(mut g) = GROUPS.lock() {
+        g.retain(|&p| p != child.id());
+    }
+    child.wait()
+}
+
+/// SIGKILL to the process group of every child side still running (for a cosim that is about
+/// to end without its orderly shutdown: a signal, or a panic hook that exits).
+pub fn kill_all_children() {
+    use rustix::process::{Pid, Signal, kill_process_group};
+    if let Ok(g) = GROUPS.lock() {
+        for &pid in g.iter() {
+            if let Some(pid) = i32::try_from(pid).ok().and_then(Pid::from_raw) {
+                let _ = kill_process_group(pid, Signal::KILL);
+            }
+        }
+    }
+}
+
 /// SIGKILL to the process group of `child` (its own, from `process_group(0)`): the child and
 /// every process it started that stayed in the group. Call it only before `child` is reaped.
 fn kill_group(child: &Child) {
@@ -594,7 +645,7 @@ fn kill_group(child: &Child) {
 fn kill_and_reap(child: &mut Child) {
     kill_group(child);
     let _ = child.kill();
-    let _ = child.wait();
+    let _ = reap_registered(child);
 }
 
 /// The fluid side in a child process.
@@ -1120,8 +1171,9 @@ mod guard {
             return Err(Bad::Shape(format!("grid.n is {:?}: every axis needs a cell", g.n)));
         }
         // Face grids have one more point on an axis: every cell index must fit 32 bits.
-        let faces: u64 = g.n.iter().map(|&c| u64::from(c) + 1).product();
-        if faces > u64::from(u32::MAX) {
+        // In u128: three u32 axes (+1 each) cannot overflow it.
+        let faces: u128 = g.n.iter().map(|&c| u128::from(c) + 1).product();
+        if faces > u128::from(u32::MAX) {
             return Err(Bad::Shape(format!(
                 "grid.n is {:?}: more cells than a 32-bit cell index can name",
                 g.n
@@ -1388,5 +1440,22 @@ mod guard {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GridDescription;
+    use super::guard;
+
+    #[test]
+    fn a_grid_too_large_to_index_is_refused_without_overflow() {
+        let grid =
+            |n| GridDescription { n, spacing_m: 1e-3, origin_m: [0.0; 3], periodic: [false; 3] };
+        // (2^32)^3 faces wrapped to 0 in u64 and passed; 1625^3 > 2^32 is just too many.
+        for n in [[u32::MAX; 3], [1625, 1625, 1625], [u32::MAX, 1, 1]] {
+            assert!(guard::grid(&grid(n)).is_err(), "{n:?} must be refused");
+        }
+        assert!(guard::grid(&grid([64, 64, 64])).is_ok());
     }
 }
