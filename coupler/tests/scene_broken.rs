@@ -292,3 +292,31 @@ fn particle_wider_than_the_walls() {
     );
     expect_invalid("too-wide", &text, &["particle 5", "does not fit between the walls"]);
 }
+
+#[test]
+fn contacts_too_soft_for_the_bed_drop() {
+    // The embedded dry bed in a 16 m box: a 15 mm grain inserted 16 m up lands at 17.7 m/s,
+    // and k_n = 1000 N/m lets it sink 2.7 radii into the floor (it used to fail minutes into
+    // settling, "outside the domain"). The same scene with its own 0.1 m box is valid.
+    let out = Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(["scene", "show", "bed-dry"])
+        .output()
+        .expect("cosim runs");
+    let text = String::from_utf8(out.stdout).expect("UTF-8");
+    for (from, to) in [
+        ("cell_size_m = 0.00125", "cell_size_m = 0.2"),
+        ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]"),
+    ] {
+        assert!(text.contains(from), "bed-dry has {from}");
+    }
+    let tall = text
+        .replace("cell_size_m = 0.00125", "cell_size_m = 0.2")
+        .replace("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]");
+    expect_invalid(
+        "drop",
+        &tall,
+        &["dem.normal_stiffness_n_m", "too soft", "17.709 m/s", "2.7 times its radius"],
+    );
+    let (code, _, err) = check(&scratch("bed-dry.toml", &text));
+    assert_eq!(code, 0, "{err}");
+}
