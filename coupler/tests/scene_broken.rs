@@ -303,15 +303,14 @@ fn contacts_too_soft_for_the_bed_drop() {
         .output()
         .expect("cosim runs");
     let text = String::from_utf8(out.stdout).expect("UTF-8");
+    let mut tall = text.clone();
     for (from, to) in [
         ("cell_size_m = 0.00125", "cell_size_m = 0.2"),
         ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]"),
     ] {
         assert!(text.contains(from), "bed-dry has {from}");
+        tall = tall.replace(from, to);
     }
-    let tall = text
-        .replace("cell_size_m = 0.00125", "cell_size_m = 0.2")
-        .replace("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]");
     expect_invalid(
         "drop",
         &tall,
