@@ -1,6 +1,7 @@
 //! The coupler checks every reply of a child process against the protocol: a `cosim worker`
 //! behind a Python proxy that corrupts one field of one reply (a NaN, zero or negative stable
-//! Δt, an infinite diagnostic, a reply step off by 5, a changed particle id, a particle far
+//! Δt, an infinite diagnostic, a reply step off by 5, a start whose two states disagree on
+//! the step, a changed particle id, a particle far
 //! outside the walls, a negative mass in `welcome`) stops a real `cosim run` with exit 3 and an
 //! error naming the side, the step, the reply and the field (and the particle), the log is
 //! finalized with a fault record saying the same, and the proxy with no corruption runs clean.
@@ -218,6 +219,9 @@ fn a_dem_reply_for_the_wrong_step_is_refused() {
     // Before: accepted, exit 0.
     let r = run("kin-step", "dem", &["advance_dem", "2", "add", "kinematics.step", "5"]);
     expect_fault(&r, "dem", 2, "protocol", &["kinematics.step is 8", "must be 3", "dem_advanced"]);
+    // The start's two states must carry the same step.
+    let r = run("start-step", "dem", &["start_dem", "0", "add", "occupancy.step", "4"]);
+    expect_fault(&r, "dem", 0, "protocol", &["occupancy.step is 4", "dem_started"]);
 }
 
 #[test]

@@ -980,8 +980,17 @@ impl DemBackend for DemProcess {
         let req = Frame::StartDem { grid: grid.clone() };
         match self.child.call(&req)? {
             Frame::DemStarted { kinematics, occupancy } => {
-                // The start's steps are not checked: 0, or the step of a resumed run.
-                let check = self.check_state(&kinematics, &occupancy, None);
+                // The start's step is not checked against a request (0, or the step of a
+                // resumed run), but it names the step in any error, and both states carry it.
+                self.child.step = kinematics.step;
+                let check = if occupancy.step == kinematics.step {
+                    self.check_state(&kinematics, &occupancy, None)
+                } else {
+                    Err(guard::Bad::Shape(format!(
+                        "occupancy.step is {}, kinematics.step {}: both are the start's state",
+                        occupancy.step, kinematics.step
+                    )))
+                };
                 self.child.check(req.kind(), "dem_started", check)?;
                 Ok((kinematics, occupancy))
             }
