@@ -1,10 +1,10 @@
 //! The coupler checks every reply of a child process against the protocol: a `cosim worker`
 //! behind a Python proxy that corrupts one field of one reply (a NaN, zero or negative stable
 //! Δt, an infinite diagnostic, a reply step off by 5, a start whose two states disagree on
-//! the step, a changed particle id, a particle far
-//! outside the walls, a negative mass in `welcome`) stops a real `cosim run` with exit 3 and an
-//! error naming the side, the step, the reply and the field (and the particle), the log is
-//! finalized with a fault record saying the same, and the proxy with no corruption runs clean.
+//! the step, a changed particle id, a particle far outside the walls, a negative mass in
+//! `welcome`) stops a real `cosim run` with exit 3 and an error naming the side, the step,
+//! the reply and the field (and the particle), the log is finalized with a fault record
+//! saying the same, and the proxy with no corruption runs clean.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
