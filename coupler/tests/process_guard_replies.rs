@@ -219,9 +219,13 @@ fn a_dem_reply_for_the_wrong_step_is_refused() {
     // Before: accepted, exit 0.
     let r = run("kin-step", "dem", &["advance_dem", "2", "add", "kinematics.step", "5"]);
     expect_fault(&r, "dem", 2, "protocol", &["kinematics.step is 8", "must be 3", "dem_advanced"]);
-    // The start's two states must carry the same step.
-    let r = run("start-step", "dem", &["start_dem", "0", "add", "occupancy.step", "4"]);
-    expect_fault(&r, "dem", 0, "protocol", &["occupancy.step is 4", "dem_started"]);
+    // A start that is not a resumed run's is step 0, in both of its states, and the fault
+    // names the run's step (0), not the one the reply claims.
+    for field in ["kinematics.step", "occupancy.step"] {
+        let r = run(&format!("start-{field}"), "dem", &["start_dem", "0", "add", field, "4"]);
+        expect_fault(&r, "dem", 0, "protocol", &[&format!("{field} is 4, it must be 0")]);
+        assert!(r.stderr.contains("dem_started"), "{field}: {}", r.stderr);
+    }
 }
 
 #[test]

@@ -293,29 +293,68 @@ fn particle_wider_than_the_walls() {
     expect_invalid("too-wide", &text, &["particle 5", "does not fit between the walls"]);
 }
 
+/// The embedded dry bed with `(from, to)` replacements, each checked to apply.
+fn bed_dry_with(edits: &[(&str, &str)]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(["scene", "show", "bed-dry"])
+        .output()
+        .expect("cosim runs");
+    let mut text = String::from_utf8(out.stdout).expect("UTF-8");
+    for (from, to) in edits {
+        assert!(text.contains(from), "bed-dry has {from}");
+        text = text.replace(from, to);
+    }
+    text
+}
+
 #[test]
 fn contacts_too_soft_for_the_bed_drop() {
     // The embedded dry bed in a 16 m box: a 15 mm grain inserted 16 m up lands at 17.7 m/s,
     // and k_n = 1000 N/m lets it sink 2.7 radii into the floor (it used to fail minutes into
     // settling, "outside the domain"). The same scene with its own 0.1 m box is valid.
-    let out = Command::new(env!("CARGO_BIN_EXE_cosim"))
-        .args(["scene", "show", "bed-dry"])
-        .output()
-        .expect("cosim runs");
-    let text = String::from_utf8(out.stdout).expect("UTF-8");
-    let mut tall = text.clone();
-    for (from, to) in [
-        ("cell_size_m = 0.00125", "cell_size_m = 0.2"),
-        ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]"),
-    ] {
-        assert!(text.contains(from), "bed-dry has {from}");
-        tall = tall.replace(from, to);
-    }
+    const BOX: (&str, &str) = ("cell_size_m = 0.00125", "cell_size_m = 0.2");
+    const TALL: (&str, &str) =
+        ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 16.0, 16.0]");
     expect_invalid(
         "drop",
-        &tall,
-        &["dem.normal_stiffness_n_m", "too soft", "17.709 m/s", "2.7 times its radius"],
+        &bed_dry_with(&[BOX, TALL]),
+        &["dem.normal_stiffness_n_m", "too soft", "17.709 m/s", "2.7 times its radius", "y_min"],
     );
-    let (code, _, err) = check(&scratch("bed-dry.toml", &text));
+    // The drop is to the wall, not to the bottom of the region: a 10 cm region at the top of
+    // the box falls as far (it passed as a 10 cm drop before).
+    let raised = bed_dry_with(&[
+        BOX,
+        ("region_min_m = [0.0, 0.0, 0.0]", "region_min_m = [0.0, 15.9, 0.0]"),
+        ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [0.1, 16.0, 0.1]"),
+    ]);
+    expect_invalid("drop-raised", &raised, &["17.709 m/s", "lower particles.bed.region_max_m[1]"]);
+    // Gravity along +y: the grains fall onto the y_max wall, from the region's lower edge.
+    let up = bed_dry_with(&[
+        BOX,
+        ("gravity_m_s2 = [0.0, -9.81, 0.0]", "gravity_m_s2 = [0.0, 9.81, 0.0]"),
+    ]);
+    expect_invalid(
+        "drop-up",
+        &up,
+        &["onto the y_max wall", "17.709 m/s", "raise particles.bed.region_min_m[1]"],
+    );
+    // Hertz: the factor is for E (δ_max ∝ E^(−2/5)); the 5 mm grains sink 1.5 radii.
+    let hertz = bed_dry_with(&[
+        BOX,
+        TALL,
+        ("model = \"linear\"", "model = \"hertz\"\nyoung_modulus_pa = 1.0e6\npoisson_ratio = 0.3"),
+        ("normal_stiffness_n_m = 1000.0", ""),
+    ]);
+    expect_invalid("drop-hertz", &hertz, &["dem.young_modulus_pa", "too soft", "1.5 times", "17×"]);
+    // Gravity tilted 30° along the periodic x: only its y part drives grains into a wall, so
+    // a 16 m long, 9.5 cm high region is valid (it was refused as an 8 m drop before).
+    let tilted = bed_dry_with(&[
+        BOX,
+        ("gravity_m_s2 = [0.0, -9.81, 0.0]", "gravity_m_s2 = [4.905, -8.496, 0.0]"),
+        ("region_max_m = [0.1, 0.095, 0.1]", "region_max_m = [16.0, 0.095, 0.1]"),
+    ]);
+    let (code, _, err) = check(&scratch("drop-tilted.toml", &tilted));
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = check(&scratch("bed-dry.toml", &bed_dry_with(&[])));
     assert_eq!(code, 0, "{err}");
 }

@@ -649,7 +649,7 @@ fn check_bed(
         }
     }
     if lo_ok && hi_ok && g_mag > 0.0 {
-        check_landing(c, s, bed, g_mag, spheres);
+        check_landing(c, s, bed, lengths, spheres);
     }
     c.positive("particles.bed.settle.max_time_s", bed.settle.max_time_s, "settling time");
     c.positive(
@@ -671,71 +671,95 @@ fn check_bed(
     }
 }
 
-/// A grain dropped from the top of the insertion region lands on the floor at √(2gh); if the
-/// contact law lets that impact overlap by its radius, the grain goes through the wall and the
+/// A grain inserted at the far edge of the insertion region falls to the wall beneath it and
+/// hits it at √(2 g_a h) along each walled axis a (the speed into that wall); if the contact
+/// law lets that impact overlap by its radius, the grain goes through the wall and the
 /// settling stops with an error minutes later. The peak overlap of one impact on a wall: linear
 /// law, the damped oscillator's δ_max = (v/ω₀)·exp(−ζ/√(1−ζ²)·atan(√(1−ζ²)/ζ)) with ω₀ = √(k/m)
 /// and ζ from e; Hertz, the undamped δ_max = (15 m v² / (16 E* √R))^(2/5) with
 /// E* = E/(2(1−ν²)) (an upper bound). Refused at δ_max ≥ r.
-fn check_landing(c: &mut Checker, s: &Scene, bed: &Bed, g_mag: f64, spheres: &[(Sphere, u64)]) {
+fn check_landing(
+    c: &mut Checker,
+    s: &Scene,
+    bed: &Bed,
+    lengths: [f64; 3],
+    spheres: &[(Sphere, u64)],
+) {
     let g = s.forcing.gravity_m_s2;
-    // The region's extent along gravity: the highest drop.
-    let h: f64 =
-        (0..3).map(|a| (g[a] / g_mag).abs() * (bed.region_max_m[a] - bed.region_min_m[a])).sum();
+    let b = &s.domain.boundary;
+    // Per walled axis along which gravity pulls: |g_a| and the distance from the region's far
+    // edge to the wall it falls onto (its upper edge above the wall at 0, or for gravity along
+    // +a its lower edge below the wall at L_a). A grain's centre falls that less a diameter.
+    let drops: Vec<(usize, f64, f64)> = (0..3)
+        .filter(|&a| !b.is_periodic(a) && g[a] != 0.0 && lengths[a] > 0.0)
+        .map(|a| {
+            let edge =
+                if g[a] < 0.0 { bed.region_max_m[a] } else { lengths[a] - bed.region_min_m[a] };
+            (a, g[a].abs(), edge)
+        })
+        .collect();
     let d = &s.dem;
-    let mut worst: Option<(f64, Sphere, f64)> = None;
+    let mut worst: Option<(f64, Sphere, f64, f64, usize)> = None;
     for (sp, _) in spheres {
         let r = 0.5 * sp.diameter_m;
-        let fall = (h - sp.diameter_m).max(0.0);
-        let v = (2.0 * g_mag * fall).sqrt();
         let m = sp.mass_kg();
-        let delta = match d.model {
-            ContactModel::Linear => {
-                let (k, e) = (d.normal_stiffness_n_m, d.restitution);
-                if !(k > 0.0 && k.is_finite() && e > 0.0 && e <= 1.0) {
-                    return;
+        for &(a, g_a, edge) in &drops {
+            let fall = (edge - sp.diameter_m).max(0.0);
+            let v = (2.0 * g_a * fall).sqrt();
+            let delta = match d.model {
+                ContactModel::Linear => {
+                    let (k, e) = (d.normal_stiffness_n_m, d.restitution);
+                    if !(k > 0.0 && k.is_finite() && e > 0.0 && e <= 1.0) {
+                        return;
+                    }
+                    let ln_e = e.ln();
+                    let zeta = -ln_e / (PI * PI + ln_e * ln_e).sqrt();
+                    let w = (1.0 - zeta * zeta).sqrt();
+                    let shrink =
+                        if zeta > 0.0 { (-zeta / w * (w / zeta).atan()).exp() } else { 1.0 };
+                    v / (k / m).sqrt() * shrink
                 }
-                let ln_e = e.ln();
-                let zeta = -ln_e / (PI * PI + ln_e * ln_e).sqrt();
-                let w = (1.0 - zeta * zeta).sqrt();
-                let shrink = if zeta > 0.0 { (-zeta / w * (w / zeta).atan()).exp() } else { 1.0 };
-                v / (k / m).sqrt() * shrink
-            }
-            ContactModel::Hertz => {
-                let (Some(e_pa), Some(nu)) = (d.young_modulus_pa, d.poisson_ratio) else {
-                    return;
-                };
-                let e_star = e_pa / (2.0 * (1.0 - nu * nu));
-                if !(e_star > 0.0 && e_star.is_finite()) {
-                    return;
+                ContactModel::Hertz => {
+                    let (Some(e_pa), Some(nu)) = (d.young_modulus_pa, d.poisson_ratio) else {
+                        return;
+                    };
+                    let e_star = e_pa / (2.0 * (1.0 - nu * nu));
+                    if !(e_star > 0.0 && e_star.is_finite()) {
+                        return;
+                    }
+                    (15.0 * m * v * v / (16.0 * e_star * r.sqrt())).powf(0.4)
                 }
-                (15.0 * m * v * v / (16.0 * e_star * r.sqrt())).powf(0.4)
+            };
+            let ratio = delta / r;
+            if ratio.is_finite() && worst.is_none_or(|w| ratio > w.0) {
+                worst = Some((ratio, *sp, v, fall, a));
             }
-        };
-        let ratio = delta / r;
-        if ratio.is_finite() && worst.is_none_or(|w| ratio > w.0) {
-            worst = Some((ratio, *sp, v));
         }
     }
-    let Some((ratio, sp, v)) = worst else { return };
+    let Some((ratio, sp, v, fall, a)) = worst else { return };
     if ratio >= 1.0 {
-        let key = match d.model {
-            ContactModel::Linear => "dem.normal_stiffness_n_m",
-            ContactModel::Hertz => "dem.young_modulus_pa",
+        // Stiffening to half the radius: δ_max ∝ k^(−1/2) (linear), ∝ E^(−2/5) (Hertz).
+        let (key, factor) = match d.model {
+            ContactModel::Linear => ("dem.normal_stiffness_n_m", (2.0 * ratio).powi(2)),
+            ContactModel::Hertz => ("dem.young_modulus_pa", (2.0 * ratio).powf(2.5)),
+        };
+        let (wall, edge) = if g[a] < 0.0 {
+            (format!("{}_min", AXES[a]), format!("lower particles.bed.region_max_m[{a}]"))
+        } else {
+            (format!("{}_max", AXES[a]), format!("raise particles.bed.region_min_m[{a}]"))
         };
         c.err(
             key,
             format!(
-                "is too soft for the bed's drop: a {} m grain inserted at the top of the region \
-                 falls {:.3} m and lands at {:.3} m/s, and one impact on the floor overlaps by {:.1} \
-                 times its radius, so it would pass through the wall while settling; stiffen \
-                 the contacts (about {:.0}× for the linear law) or lower \
-                 particles.bed.region_max_m",
+                "is too soft for the bed's drop: a {} m grain inserted at the far edge of the \
+                 region falls {:.3} m onto the {wall} wall and lands at {:.3} m/s, and one \
+                 impact overlaps by {:.1} times its radius, so it would pass through the wall \
+                 while settling; stiffen the contacts (about {:.0}×) or {edge}",
                 Num(sp.diameter_m),
-                (h - sp.diameter_m).max(0.0),
+                fall,
                 v,
                 ratio,
-                (ratio * ratio * 4.0).ceil()
+                factor.ceil()
             ),
         );
     }

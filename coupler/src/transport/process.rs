@@ -929,6 +929,8 @@ pub struct DemProcess {
     relay: Option<Relay>,
     /// The fluid grid of `start_dem`: the occupancy's sizes and the walls of the positions.
     grid: Option<GridDescription>,
+    /// Whether the child got `restore_state` (its start then reports the saved step).
+    restored: bool,
 }
 
 impl DemProcess {
@@ -942,7 +944,7 @@ impl DemProcess {
                 "its `welcome` has no `properties`; the DEM side must send them".into(),
             ));
         };
-        Ok(Self { child, props, relay: None, grid: None })
+        Ok(Self { child, props, relay: None, grid: None, restored: false })
     }
 
     /// Offers each `dem_advanced` reply to the fluid child through `relay` (see [`Relay`]).
@@ -980,18 +982,17 @@ impl DemBackend for DemProcess {
         let req = Frame::StartDem { grid: grid.clone() };
         match self.child.call(&req)? {
             Frame::DemStarted { kinematics, occupancy } => {
-                // The start's step is not checked against a request (0, or the step of a
-                // resumed run), but it names the step in any error, and both states carry it.
-                self.child.step = kinematics.step;
-                let check = if occupancy.step == kinematics.step {
-                    self.check_state(&kinematics, &occupancy, None)
-                } else {
-                    Err(guard::Bad::Shape(format!(
-                        "occupancy.step is {}, kinematics.step {}: both are the start's state",
-                        occupancy.step, kinematics.step
-                    )))
+                // A fresh start is step 0. A restored side reports the step it was saved at,
+                // which this side does not know, so there the two states must only agree;
+                // the step is taken (and named in later errors) once they are checked.
+                let (want, why) = match self.restored {
+                    false => (0, "a run that is not resumed starts at step 0"),
+                    true => (kinematics.step, "the step of the restored state's kinematics"),
                 };
+                let check = guard::start_steps(kinematics.step, occupancy.step, want, why)
+                    .and_then(|()| self.check_state(&kinematics, &occupancy, None));
                 self.child.check(req.kind(), "dem_started", check)?;
+                self.child.step = kinematics.step;
                 Ok((kinematics, occupancy))
             }
             other => Err(self.child.unexpected(req.kind(), &other, "dem_started")),
@@ -1027,7 +1028,9 @@ impl DemBackend for DemProcess {
     }
 
     fn restore_state(&mut self, state: SideState) -> Result<(), CouplerError> {
-        self.child.restore_state(state)
+        self.child.restore_state(state)?;
+        self.restored = true;
+        Ok(())
     }
 }
 
@@ -1137,6 +1140,12 @@ mod guard {
             }
             None => Ok(()),
         }
+    }
+
+    /// The steps of a `dem_started` reply: both `want`.
+    pub(super) fn start_steps(kin: u64, occ: u64, want: u64, why: &str) -> Check {
+        step("kinematics.step", kin, want, why)?;
+        step("occupancy.step", occ, want, why)
     }
 
     fn step(field: &str, got: u64, want: u64, what: &str) -> Check {
