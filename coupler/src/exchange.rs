@@ -427,6 +427,11 @@ pub struct Exchange {
     entry: [Entries; 4],
     /// The same for the previous step's entries.
     prev: [Entries; 4],
+    /// Experimental: eq. 7's blend as a relaxation per unit time rather than per step (see
+    /// [`Exchange::with_relaxation_time`]); `None`, eq. 7 as written.
+    relax_time_s: Option<f64>,
+    /// The start-up blend (always eq. 7 as written).
+    starting: bool,
 }
 
 /// Field index of an entry on a wall face (never blended: the wall sets the velocity).
@@ -573,7 +578,18 @@ impl Exchange {
             per_particle: Vec::new(),
             entry: Default::default(),
             prev: Default::default(),
+            relax_time_s: None,
+            starting: false,
         }
+    }
+
+    /// Experimental (for the Δt study of `examples/tencate_variants.rs`): blend eq. 7 with
+    /// φ_eff = 1 − (1 − φ)^(Δt/τ) instead of φ, so that a cut face's fluid share relaxes
+    /// towards the rigid motion at a rate per unit time, not per step. At Δt = τ it is eq. 7;
+    /// φ = 1 stays 1. `None` (the default) is eq. 7 as written.
+    pub fn with_relaxation_time(mut self, tau_s: Option<f64>) -> Self {
+        self.relax_time_s = tau_s.filter(|t| *t > 0.0 && t.is_finite());
+        self
     }
 
     /// Whether each update attributes its handover to the particles
@@ -681,7 +697,9 @@ impl Exchange {
     ) -> HandoverReport {
         let mode = self.mode;
         self.mode = Handover::Overwrite;
+        self.starting = true;
         let r = self.update(layout, occ, particles, rho, vel, force, 1.0);
+        self.starting = false;
         self.mode = mode;
         r
     }
@@ -756,7 +774,11 @@ impl Exchange {
         self.apply_density(occ, particles, rho);
         // 3. Blend by eq. 7 at each face family, then F^{n+1} by eq. 8.
         for (ax, force) in force.into_iter().enumerate() {
-            self.blend(ax, occ, particles, &mut *vel[ax]);
+            let steps_per_tau = match self.relax_time_s {
+                Some(tau) if !self.starting => Some(dt_s / tau),
+                _ => None,
+            };
+            self.blend(ax, occ, particles, &mut *vel[ax], steps_per_tau);
             self.face_handover(ax, &*rho);
             let t = &self.touched[ax];
             let (mut h, mut st, mut defect) = (0.0, 0.0, 0.0);
@@ -799,7 +821,14 @@ impl Exchange {
     /// Eq. 7 at face family `ax`, in parallel over field-index ranges: φ and Σ φ u_rig of each
     /// face summed over its entries in entry order, then the blend, kept in `acc` (with `phi`
     /// set to −1 as the mark of a blended face) and, in overwrite mode, written to `vel`.
-    fn blend(&mut self, ax: usize, occ: &Occupancy, particles: &ParticleView, vel: &mut [f64]) {
+    fn blend(
+        &mut self,
+        ax: usize,
+        occ: &Occupancy,
+        particles: &ParticleView,
+        vel: &mut [f64],
+        steps_per_tau: Option<f64>,
+    ) {
         let g = &self.grid;
         let loc = Location::Face(ax);
         let s = occ.get(loc);
@@ -831,7 +860,15 @@ impl Exchange {
                         let phi_k = phi[k];
                         if phi_k > 0.0 {
                             let scale = if phi_k > 1.0 { 1.0 / phi_k } else { 1.0 };
-                            let u_new = vel[k] * (1.0 - phi_k.min(1.0)) + acc[k] * scale;
+                            let u_new = match steps_per_tau {
+                                None => vel[k] * (1.0 - phi_k.min(1.0)) + acc[k] * scale,
+                                Some(r) => {
+                                    // acc/φ is the face's mean rigid velocity.
+                                    let f = phi_k.min(1.0);
+                                    let f_eff = 1.0 - (1.0 - f).powf(r);
+                                    vel[k] * (1.0 - f_eff) + acc[k] / phi_k * f_eff
+                                }
+                            };
                             acc[k] = u_new;
                             phi[k] = -1.0;
                             if overwrite {
@@ -1125,6 +1162,49 @@ mod tests {
         // The fluid-density divisor misses (ρ_p φ)(1/ρ − 1/ρ̄)F: here 67 % of |F|.
         let defect = (with_rho + fluid_share - whole).abs();
         assert!(defect > 0.1 * f.abs(), "defect {defect}");
+    }
+
+    #[test]
+    fn relaxation_time_equal_to_the_step_is_eq_7() {
+        // φ_eff = 1 − (1 − φ)^(Δt/τ): eq. 7 at τ = Δt (to rounding), a stronger blend at
+        // τ = Δt/2 (each cut face ends nearer the rigid motion), and φ = 1 faces rigid anyway.
+        let (g, l) = setup(true);
+        let n = l.len();
+        let x = [0.06, 0.061, 0.059];
+        let dens = [1500.0];
+        let o = occ_of(&g, x, 0.02);
+        let pv = ParticleView {
+            position_m: &x,
+            velocity_m_s: &[0.01, -0.02, 0.005],
+            omega_rad_s: &[0.0; 3],
+            density_kg_m3: &dens,
+        };
+        let dt = 1e-3;
+        let blended = |tau: Option<f64>| {
+            let mut ex =
+                Exchange::new(g.clone(), 1000.0, Handover::Overwrite, n).with_relaxation_time(tau);
+            let mut rho = vec![1000.0; n];
+            ex.set_density(&l, &o, &pv, &mut rho);
+            let mut vel: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+            let mut force: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+            let [v0, v1, v2] = &mut vel;
+            let [f0, f1, f2] = &mut force;
+            ex.update(&l, &o, &pv, &mut rho, [v0, v1, v2], [f0, f1, f2], dt);
+            vel
+        };
+        let (plain, same, strong) = (blended(None), blended(Some(dt)), blended(Some(0.5 * dt)));
+        let target = [0.01, -0.02, 0.005];
+        let mut stronger = 0;
+        for ax in 0..3 {
+            for i in 0..n {
+                let (a, b, c) = (plain[ax][i], same[ax][i], strong[ax][i]);
+                assert!((a - b).abs() <= 1e-15, "axis {ax} index {i}: {a} vs {b}");
+                // Starting from rest, the blend moves a face towards the particle's velocity.
+                assert!((c - target[ax]).abs() <= (a - target[ax]).abs() + 1e-15);
+                stronger += usize::from((c - a).abs() > 1e-6);
+            }
+        }
+        assert!(stronger > 100, "only {stronger} cut faces blended more strongly");
     }
 
     #[test]

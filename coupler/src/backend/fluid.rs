@@ -127,6 +127,13 @@ impl FluidAdapter {
         self
     }
 
+    /// Experimental: eq. 7 as a relaxation per unit time τ (see
+    /// [`Exchange::with_relaxation_time`]; default `None`, eq. 7 as written).
+    pub fn with_relaxation_time(mut self, tau_s: Option<f64>) -> Self {
+        self.exchange = self.exchange.with_relaxation_time(tau_s);
+        self
+    }
+
     /// What eq. 5's fluid acceleration is measured against (default [`LoadReference::Rigid`];
     /// see `exchange.rs`, "The acceleration of eqs. 5–6").
     pub fn with_load_reference(mut self, r: LoadReference) -> Self {

@@ -128,6 +128,9 @@ pub struct Scheme {
     pub pressure: fluid::PressureSolver,
     /// Molecular viscous term. Default: the fluid's (explicit).
     pub viscous: fluid::ViscousTreatment,
+    /// Experimental: eq. 7 as a relaxation per unit time τ, s (see
+    /// `Exchange::with_relaxation_time`). Default `None`, eq. 7 as written.
+    pub relax_time_s: Option<f64>,
 }
 
 impl Default for Scheme {
@@ -139,6 +142,7 @@ impl Default for Scheme {
             load_reference: LoadReference::Rigid,
             pressure: p.pressure_solver,
             viscous: p.viscous,
+            relax_time_s: None,
         }
     }
 }
@@ -225,7 +229,7 @@ pub fn settle_with(
     };
     let t0 = Instant::now();
     let (f, d) = build(&setup)?;
-    let f = f.with_load_reference(scheme.load_reference);
+    let f = f.with_load_reference(scheme.load_reference).with_relaxation_time(scheme.relax_time_s);
     let mut c = Coupling::start(f, d, StepOptions { dt_max_s, ..Default::default() }, None)?;
     let mut history = Vec::new();
     while c.t_s() < t_end * (1.0 - 1e-12) {
