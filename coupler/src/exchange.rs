@@ -227,6 +227,10 @@ pub enum FaceAccel<'a> {
         velocity: [&'a [f64]; 3],
         /// The fluid step Δt, s.
         dt_s: f64,
+        /// Experimental, with [`Exchange::with_relaxation_time`]: Δt/τ, which weights each
+        /// entry by φ_eff/φ so that the load matches the momentum the weaker blend hands over
+        /// (`None`: eq. 5 as written).
+        steps_per_tau: Option<f64>,
     },
     /// A given face acceleration field (the literal scheme: Dũ/Dt from the blended start
     /// state), with the body force F (N/m³) that acted in the step subtracted as F/ρ̄_face when
@@ -284,10 +288,17 @@ pub fn hydro_loads<L: FieldLayout>(
                     let id = layout.index(loc, idx);
                     let r = grid.min_image(sub(grid.position(loc, idx), particles.x(p)));
                     let acc = match accel {
-                        FaceAccel::FromRigid { velocity, dt_s } => {
+                        FaceAccel::FromRigid { velocity, dt_s, steps_per_tau } => {
                             let (v, w) = (particles.v(p), particles.w(p));
                             let u_rigid = v[ax] + w[a1] * r[a2] - w[a2] * r[a1];
-                            (velocity[ax][id] - u_rigid) / dt_s
+                            let a = (velocity[ax][id] - u_rigid) / dt_s;
+                            match steps_per_tau {
+                                None => a,
+                                Some(q) => {
+                                    let f = s.fraction[e].min(1.0);
+                                    a * (1.0 - (1.0 - f).powf(q)) / f
+                                }
+                            }
                         }
                         FaceAccel::Field { accel, force: None } => accel[ax][id],
                         FaceAccel::Field { accel, force: Some(f) } => {
@@ -586,10 +597,18 @@ impl Exchange {
     /// Experimental (for the Δt study of `examples/tencate_variants.rs`): blend eq. 7 with
     /// φ_eff = 1 − (1 − φ)^(Δt/τ) instead of φ, so that a cut face's fluid share relaxes
     /// towards the rigid motion at a rate per unit time, not per step. At Δt = τ it is eq. 7;
-    /// φ = 1 stays 1. `None` (the default) is eq. 7 as written.
+    /// φ = 1 stays 1. The fluid adapter then weights eq. 5's cut-face terms by φ_eff/φ
+    /// ([`FaceAccel::FromRigid`]), so the particle is charged what the blend hands over. With
+    /// τ = 0.15 Δ²/ν it removed Ten Cate's Δt dependence at D/Δ = 8 (README, "The time step at
+    /// fixed Δ"); no τ is principled yet, so it is off. `None` (the default) is eq. 7 as written.
     pub fn with_relaxation_time(mut self, tau_s: Option<f64>) -> Self {
         self.relax_time_s = tau_s.filter(|t| *t > 0.0 && t.is_finite());
         self
+    }
+
+    /// τ of [`Exchange::with_relaxation_time`], s, if set.
+    pub fn relaxation_time_s(&self) -> Option<f64> {
+        self.relax_time_s
     }
 
     /// Whether each update attributes its handover to the particles
@@ -1084,7 +1103,8 @@ mod tests {
         };
         let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
         let dt_s = 1e-3;
-        let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
+        let acc =
+            FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s, steps_per_tau: None };
         hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
         // Round-off only: each entry's (ũ* − u_rig) is a few ulps of |u| ≈ 0.1 m/s.
         let m = 1200.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
@@ -1097,7 +1117,8 @@ mod tests {
                 *c += kick[ax] * dt_s;
             }
         }
-        let acc = FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s };
+        let acc =
+            FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s, steps_per_tau: None };
         hydro_loads(&g, &l, &occ, &pv, acc, &rho, &mut f, &mut t);
         for (c, a) in kick.iter().enumerate() {
             assert!((f[c] - m * a).abs() < 1e-7 * m, "component {c}: {} vs {}", f[c], m * a);

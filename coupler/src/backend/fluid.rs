@@ -364,9 +364,11 @@ impl FluidBackend for FluidAdapter {
         let a = &self.solver.acceleration().c;
         let f = &self.force.c;
         let accel = match (self.load_reference, self.exchange.mode()) {
-            (LoadReference::Rigid, _) => {
-                FaceAccel::FromRigid { velocity: [&u[0], &u[1], &u[2]], dt_s: ctl.dt_s }
-            }
+            (LoadReference::Rigid, _) => FaceAccel::FromRigid {
+                velocity: [&u[0], &u[1], &u[2]],
+                dt_s: ctl.dt_s,
+                steps_per_tau: self.exchange.relaxation_time_s().map(|t| ctl.dt_s / t),
+            },
             // Overwrite mode: no F acted in the step, Dũ/Dt is the whole acceleration.
             (LoadReference::Blended, Handover::Overwrite) => {
                 FaceAccel::Field { accel: [&a[0], &a[1], &a[2]], force: None }
