@@ -526,11 +526,6 @@ impl InspectReport {
 }
 
 impl InspectReport {
-    /// Whether damage before the summary section lost messages or steps.
-    pub fn data_damaged(&self) -> bool {
-        self.damage.iter().any(|d| !d.damage.in_summary)
-    }
-
     fn messages_line(&self) -> String {
         match self.indexed_messages {
             Some(n) if n > self.messages => format!(

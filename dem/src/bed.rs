@@ -70,31 +70,21 @@ impl Default for BedSpec {
 }
 
 /// Cells of the insertion grid per axis: cells at least `d_max` wide (so an overlap is always
-/// with a particle of the 27 cells around), as fine as that allows, but at most 8 per particle
-/// (and 4096 per axis) in all, merging cells on the finest axis first: a few grains in a big
-/// world get a coarse grid rather than one that does not fit in memory.
+/// with a particle of the 27 cells around), as fine as that allows (at most 4096 per axis),
+/// merged by [`crate::neighbor::capped_cells`] so a few grains in a big world get a coarse grid
+/// rather than one that does not fit in memory.
 fn insertion_cells(ext: &Vec3, d_max: f64, particles: usize) -> [usize; 3] {
-    let cap = 8 * particles.max(8);
-    let mut n = [1usize; 3];
-    for a in 0..3 {
+    let n = std::array::from_fn(|a| {
         let f = (ext[a] / d_max).floor();
-        n[a] = if f >= 4096.0 {
+        if f >= 4096.0 {
             4096
         } else if f >= 1.0 {
             f as usize
         } else {
             1
-        };
-    }
-    while n[0] * n[1] * n[2] > cap {
-        // Halve the axis with the most cells (the first of equals).
-        let a = (0..3).fold(0, |b, a| if n[a] > n[b] { a } else { b });
-        n[a] = n[a].div_ceil(2).max(1);
-        if n[a] == 1 && n.iter().all(|&m| m == 1) {
-            break;
         }
-    }
-    n
+    });
+    crate::neighbor::capped_cells(n, particles)
 }
 
 /// Places the spheres of `spec` at random without overlap (largest class first), at rest.

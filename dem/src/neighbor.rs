@@ -353,15 +353,9 @@ impl CellList {
             grid.n[a] = na;
             grid.inv_h[a] = na as f64 / ext[a];
         }
-        // Cells no smaller than the contact range are all that correctness needs; beyond
-        // about eight per particle they only cost memory (a few tiny grains in a large box
-        // would otherwise ask for gigabytes). Coarser cells stay correct: merge until few.
-        let cap = 8 * n.max(8);
-        while grid.n.iter().product::<usize>() > cap {
-            for a in 0..3 {
-                grid.n[a] = grid.n[a].div_ceil(2);
-                grid.inv_h[a] = grid.n[a] as f64 / ext[a];
-            }
+        grid.n = capped_cells(grid.n, n);
+        for a in 0..3 {
+            grid.inv_h[a] = grid.n[a] as f64 / ext[a];
         }
         let ncell = grid.n[0] * grid.n[1] * grid.n[2];
         // Counting sort of particles into cells (serial, deterministic).
@@ -526,6 +520,20 @@ fn offsets(n: usize, periodic: bool, c: usize) -> impl Iterator<Item = usize> {
         }
     }
     v.into_iter().filter(|&x| x != usize::MAX)
+}
+
+/// A cell grid of `n` cells per axis merged to at most about eight cells per particle (and at
+/// least 64 cells' worth of cap): cells no smaller than the contact range are all correctness
+/// needs, and coarser cells stay correct, but beyond that they only cost memory (a few tiny
+/// grains in a large box would otherwise ask for gigabytes). Halves the axis with the most
+/// cells first (the first of equals). Shared by the cell list and the insertion grid.
+pub(crate) fn capped_cells(mut n: [usize; 3], particles: usize) -> [usize; 3] {
+    let cap = 8 * particles.max(8);
+    while n.iter().product::<usize>() > cap {
+        let a = (0..3).fold(0, |b, a| if n[a] > n[b] { a } else { b });
+        n[a] = n[a].div_ceil(2);
+    }
+    n
 }
 
 /// Fails with the first particle outside the domain along a non-periodic axis, or non-finite.

@@ -233,7 +233,7 @@ pub fn read_log(
     let file_bytes = file.metadata().map_err(|e| io_err(0, e))?.len();
     // The footer and the summary first: they say whether the writer finished, and where the
     // chunks are (to step over a damaged one).
-    let index = LogIndex::read(&mut file, file_bytes);
+    let mut index = LogIndex::read(&mut file, file_bytes);
     file.seek(SeekFrom::Start(0)).map_err(|e| io_err(0, e))?;
     let mut source = BufReader::with_capacity(1 << 20, file);
 
@@ -267,8 +267,8 @@ pub fn read_log(
 
     let mut reader = linear_reader(file_bytes);
     let mut state = State {
-        summary_schemas: index.schemas.clone(),
-        summary_channels: index.channels.clone(),
+        summary_schemas: std::mem::take(&mut index.schemas),
+        summary_channels: std::mem::take(&mut index.channels),
         ..State::default()
     };
     let mut offset: u64 = 8;

@@ -712,8 +712,7 @@ fn check_landing(
                     if !(k > 0.0 && k.is_finite() && e > 0.0 && e <= 1.0) {
                         return;
                     }
-                    let ln_e = e.ln();
-                    let zeta = -ln_e / (PI * PI + ln_e * ln_e).sqrt();
+                    let zeta = dem::contact::zeta_from_restitution(e);
                     let w = (1.0 - zeta * zeta).sqrt();
                     let shrink =
                         if zeta > 0.0 { (-zeta / w * (w / zeta).atan()).exp() } else { 1.0 };

@@ -1249,15 +1249,20 @@ mod guard {
         same_ids("kinematics.ids", k.ids.as_slice(), ids)?;
         let n = ids.len();
         let fields = [
-            ("kinematics.positions_m", &k.positions_m, 3),
-            ("kinematics.velocities_m_s", &k.velocities_m_s, 3),
-            ("kinematics.angular_velocities_rad_s", &k.angular_velocities_rad_s, 3),
-            ("kinematics.orientations", &k.orientations, 4),
+            ("kinematics.positions_m", &k.positions_m, 3, "3 per particle"),
+            ("kinematics.velocities_m_s", &k.velocities_m_s, 3, "3 per particle"),
+            (
+                "kinematics.angular_velocities_rad_s",
+                &k.angular_velocities_rad_s,
+                3,
+                "3 per particle",
+            ),
+            ("kinematics.orientations", &k.orientations, 4, "4 per particle"),
         ];
-        for (field, v, per) in fields {
-            len(field, v.len(), per * n, &format!("{per} per particle"))?;
+        for (field, v, per, what) in fields {
+            len(field, v.len(), per * n, what)?;
         }
-        for (field, v, per) in fields {
+        for (field, v, per, _) in fields {
             per_particle(field, v, per, ids, Range::Finite)?;
         }
         for (p, q) in k.orientations.chunks_exact(4).enumerate() {
